@@ -17,6 +17,7 @@ from fesdash import __version__
 #: The modules of ``fesdash.tools`` that provide commands, in the order ``--help`` lists them.
 COMMAND_MODULES = (
     "fesdash.tools.serve",
+    "fesdash.tools.bench",
 )
 
 
