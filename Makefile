@@ -19,6 +19,7 @@ run: venv
 ## make test: install the dev extra and run the whole test suite
 test: venv
 	$(BIN)/pip install --quiet -e '.[dev]'
+	@bash .ci/ensure-chromium
 	$(BIN)/python -m pytest
 
 lint: venv
