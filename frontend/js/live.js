@@ -1,0 +1,203 @@
+// The session's live stream (WebSocket /api/sessions/{id}/live, DESIGN.md section 5) and the live plot.
+// The server sends batches of sample records (about 40-50 ms each) with sequence numbers, and events.
+// Each client's queue on the server drops the oldest batch when it falls behind: a gap in the sequence
+// numbers is shown on screen, never papered over.
+//
+// The plot draws at most once per animation frame with one Plotly.extendTraces call; it keeps a sliding
+// window of `windowS` seconds on fixed axis ranges (no autorange: cheap, and the picture does not jump),
+// and it does not draw while the tab is hidden (the newest window is drawn when it is shown again).
+
+import { plotly, trialLayout, CONFIG, COLOURS } from "./plots.js";
+
+const RECONNECT_MS = [250, 500, 1000, 2000, 4000];
+
+function samplesOf(msg) {
+  return msg.samples || msg.records || msg.batch || (msg.data && msg.data.samples) || [];
+}
+
+export class LiveStream {
+  constructor(sessionId, { onSamples, onEvent, onGap, onState, onClose } = {}) {
+    this.sessionId = sessionId;
+    this.handlers = { onSamples, onEvent, onGap, onState, onClose };
+    this.lastSeq = null;
+    this.received = 0;
+    this.dropped = 0;
+    this.closed = false;
+    this.attempt = 0;
+    this.connect();
+  }
+
+  connect() {
+    const scheme = location.protocol === "https:" ? "wss" : "ws";
+    const ws = new WebSocket(`${scheme}://${location.host}/api/sessions/${this.sessionId}/live`);
+    this.ws = ws;
+    ws.addEventListener("open", () => {
+      this.attempt = 0;
+      this.handlers.onState?.("open");
+    });
+    ws.addEventListener("message", (ev) => this.receive(ev.data));
+    ws.addEventListener("close", (ev) => {
+      this.handlers.onState?.("closed");
+      if (this.closed) return;
+      // 4401/4403/1008: not (or no longer) allowed; the REST 401 handling sends the user to log in.
+      if ([1008, 4401, 4403].includes(ev.code)) {
+        this.handlers.onClose?.(ev);
+        window.dispatchEvent(new CustomEvent("fesdash:unauthorized"));
+        return;
+      }
+      const wait = RECONNECT_MS[Math.min(this.attempt, RECONNECT_MS.length - 1)];
+      this.attempt += 1;
+      this.timer = setTimeout(() => this.connect(), wait);
+    });
+  }
+
+  receive(text) {
+    let msg;
+    try {
+      msg = JSON.parse(text);
+    } catch {
+      return;
+    }
+    const type = msg.type || (msg.kind && !msg.samples ? "event" : "samples");
+    if (type === "event" || type === "events") {
+      const events = msg.events || [msg.event || msg];
+      for (const e of events) this.handlers.onEvent?.(e);
+      return;
+    }
+    if (type === "status" || type === "state") {
+      this.handlers.onEvent?.({ kind: "status", ...msg });
+      return;
+    }
+    const samples = samplesOf(msg);
+    if (!samples.length) return;
+    this.checkSequence(msg, samples);
+    this.received += samples.length;
+    this.handlers.onSamples?.(samples, msg);
+  }
+
+  // Sequence numbers: per sample (seq) when the records carry them, else per batch.
+  checkSequence(msg, samples) {
+    const first = samples[0].seq ?? msg.seq_first ?? msg.seq;
+    const last = samples[samples.length - 1].seq ?? msg.seq_last ?? msg.seq;
+    if (first === undefined || first === null) return;
+    const perSample = samples[0].seq !== undefined;
+    if (this.lastSeq !== null) {
+      const expected = this.lastSeq + 1;
+      if (first > expected) {
+        const missing = first - expected;
+        this.dropped += missing;
+        this.handlers.onGap?.({ missing, perSample, at_t_s: samples[0].t_s, total: this.dropped });
+      }
+    }
+    if (msg.dropped) {
+      this.dropped += msg.dropped;
+      this.handlers.onGap?.({ missing: msg.dropped, perSample, at_t_s: samples[0].t_s, total: this.dropped });
+    }
+    this.lastSeq = last;
+  }
+
+  close() {
+    this.closed = true;
+    clearTimeout(this.timer);
+    this.ws?.close();
+  }
+}
+
+// Traces drawn by the live plot, in order: [key, label, style, axis].
+const TRACES = [
+  ["reference_n", "reference", { color: COLOURS.reference, dash: "dash", width: 2 }, "y"],
+  ["force_n", "force", { color: COLOURS.force, width: 2 }, "y"],
+  ["z1", "observer z1", { color: COLOURS.observer, dash: "dot", width: 2 }, "y"],
+  ["stimulation", "stimulation", { color: COLOURS.stimulation, width: 2 }, "y2"],
+];
+
+export class LivePlot {
+  constructor(el, { windowS = 20, periodS = 0.01, forceMax = 30, stimMax = 100, title = "" } = {}) {
+    this.el = el;
+    this.windowS = windowS;
+    this.maxPoints = Math.ceil(windowS / periodS) + 10;
+    this.forceMax = forceMax;
+    this.stimMax = stimMax;
+    this.title = title;
+    this.pending = [];
+    this.lastT = null;
+    this.frame = null;
+    this.drawn = 0;
+    this.trialId = null;
+    this.onVisibility = () => {
+      if (!document.hidden) this.schedule();
+    };
+    document.addEventListener("visibilitychange", this.onVisibility);
+    this.reset(null);
+  }
+
+  reset(trialId, { forceMax, stimMax, title } = {}) {
+    this.trialId = trialId;
+    if (forceMax) this.forceMax = forceMax;
+    if (stimMax) this.stimMax = stimMax;
+    if (title !== undefined) this.title = title;
+    this.pending = [];
+    this.lastT = null;
+    this.drawn = 0;
+    const data = TRACES.map(([, name, line, yaxis]) => ({ name, x: [], y: [], mode: "lines", line, yaxis }));
+    const layout = trialLayout({ forceMax: this.forceMax, stimMax: this.stimMax, xRange: [0, this.windowS],
+      title: this.title });
+    plotly().react(this.el, data, layout, { ...CONFIG, staticPlot: false });
+    this.el.dataset.trialId = trialId ?? "";
+  }
+
+  // Keep only the newest window's worth while waiting for a frame (or while hidden).
+  push(samples) {
+    for (const s of samples) {
+      if (this.trialId !== null && s.trial_id !== undefined && s.trial_id !== null
+          && s.trial_id !== this.trialId) continue;
+      this.pending.push(s);
+    }
+    if (this.pending.length > this.maxPoints) this.pending.splice(0, this.pending.length - this.maxPoints);
+    this.schedule();
+  }
+
+  schedule() {
+    if (this.frame !== null || document.hidden || !this.pending.length) return;
+    this.frame = requestAnimationFrame(() => this.draw());
+  }
+
+  draw() {
+    this.frame = null;
+    if (document.hidden || !this.pending.length) return;
+    const batch = this.pending;
+    this.pending = [];
+    const update = { x: TRACES.map(() => []), y: TRACES.map(() => []) };
+    for (const s of batch) {
+      TRACES.forEach(([key], i) => {
+        update.x[i].push(s.t_s);
+        const v = s[key];
+        update.y[i].push(v === null || v === undefined || Number.isNaN(v) ? null : v);
+      });
+    }
+    this.lastT = batch[batch.length - 1].t_s;
+    const start = Math.max(0, this.lastT - this.windowS);
+    // Slide the fixed-width window before extendTraces redraws, so that one redraw does both.
+    const xaxis = this.el.layout.xaxis;
+    xaxis.range = [start, Math.max(this.windowS, this.lastT)];
+    xaxis.autorange = false;
+    plotly().extendTraces(this.el, update, TRACES.map((_, i) => i), this.maxPoints);
+    this.drawn += batch.length;
+  }
+
+  // The points now on screen, for the tests and the trial's summary: [{t_s, force_n, ...}].
+  points() {
+    const data = this.el.data || [];
+    return data.map((trace) => ({ name: trace.name, x: Array.from(trace.x), y: Array.from(trace.y) }));
+  }
+
+  destroy() {
+    if (this.frame !== null) cancelAnimationFrame(this.frame);
+    document.removeEventListener("visibilitychange", this.onVisibility);
+    try {
+      plotly().purge(this.el);
+    } catch {
+      // plotly never drew here
+    }
+  }
+}

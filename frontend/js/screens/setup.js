@@ -1,0 +1,42 @@
+// First-run setup: create the first administrator (POST /api/auth/setup works once only).
+
+import { api, setCsrfToken } from "../api.js";
+import { field, h, message, withButton } from "../dom.js";
+import { showBanner } from "../station.js";
+
+const MIN_PASSWORD = 8;
+
+export async function render(main, params, ctx) {
+  const username = h("input", { name: "username", autocomplete: "username", required: true });
+  const password = h("input", { name: "password", type: "password", autocomplete: "new-password",
+    required: true, minlength: MIN_PASSWORD });
+  const repeat = h("input", { name: "repeat", type: "password", autocomplete: "new-password", required: true });
+  const msg = h("p", { class: "msg" });
+  const submit = h("button", { type: "submit", class: "btn btn-primary" }, "Create administrator");
+  const form = h("form", { class: "card narrow", "aria-labelledby": "setup-title" },
+    h("h1", { id: "setup-title" }, "First-run setup"),
+    h("p", {}, "No user exists yet. Create the first administrator; they can then add clinicians."),
+    field("User name", username),
+    field("Password", password, `At least ${MIN_PASSWORD} characters.`),
+    field("Repeat the password", repeat),
+    submit, msg);
+  form.addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    if (password.value !== repeat.value) {
+      message(msg, "The two passwords differ.", "error");
+      repeat.focus();
+      return;
+    }
+    withButton(submit, msg, async () => {
+      const body = { username: username.value, password: password.value };
+      await api.post("/auth/setup", body, { quiet401: true });
+      const result = await api.post("/auth/login", body, { quiet401: true });
+      setCsrfToken(result && (result.csrf_token || result.csrf));
+      await ctx.refreshUser();
+      showBanner("Administrator created. Add clinicians under Users.", "info");
+      ctx.go("#/participants");
+    });
+  });
+  main.append(form);
+  username.focus();
+}
