@@ -18,6 +18,8 @@ from fesdash import __version__
 COMMAND_MODULES = (
     "fesdash.tools.serve",
     "fesdash.tools.bench",
+    "fesdash.tools.user",
+    "fesdash.tools.db",
 )
 
 

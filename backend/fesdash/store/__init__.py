@@ -1,5 +1,2 @@
-"""Persistence: SQLAlchemy 2.0 models, the engine and sessions, repositories, the sample-chunk codec and
-the recorder sink that writes sample chunks. The only package that speaks SQL.
-
-May import sqlalchemy.
-"""
+"""Persistence (DESIGN.md section 4): models, engine, migrations, repositories, the sample codec and the
+recorder sink. The only package that speaks SQL."""
