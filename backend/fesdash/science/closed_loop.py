@@ -1,0 +1,146 @@
+"""Offline closed-loop simulation: a controller driving a simulated participant (DESIGN.md section 1).
+
+One tick, the same order as the station's control loop (DESIGN.md section 2): read the newest force,
+run the controller, pass its command through the gate (clamped to ``[0, ceiling]``), hold the result for
+one period on the participant. The hot loop is pure Python floats (no numpy per tick): tuning runs
+thousands of these, and one 16 s trial at 100 Hz must take well under 16 ms (``fesdash bench sim``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fesdash.science.metrics import TrackingMetrics, compute_metrics
+from fesdash.science.participant import ParticipantSpec, SimulatedParticipant
+from fesdash.science.references import steady_state_window
+
+
+@dataclass(frozen=True)
+class TrialRun:
+    """The record of one simulated trial: one row per tick at ``t_s[k] = k h`` (the force measured at
+    that tick, the command the controller gave, the stimulation the gate let through, the observer)."""
+
+    t_s: np.ndarray
+    reference_n: np.ndarray
+    force_n: np.ndarray
+    true_force_n: np.ndarray
+    command: np.ndarray
+    stimulation: np.ndarray
+    z1: np.ndarray
+    z2: np.ndarray
+    z3: np.ndarray
+    fatigue_gain: np.ndarray
+    window_s: tuple[float, float]
+    ceiling: float
+    wanted_to_stop: bool
+
+    @property
+    def metrics(self) -> TrackingMetrics:
+        return compute_metrics(self.t_s, self.reference_n, self.force_n, self.window_s)
+
+    @property
+    def stable(self) -> bool:
+        """False for a run that diverged or settled into a limit cycle.
+
+        A run is unstable if anything is not finite, or if in the second half of the steady-state window the
+        stimulation swings between the floor and the ceiling (more than 10 % of the ticks at each rail
+        while the reference asks for neither), or the true force's error there is larger than half the
+        reference's peak.
+        """
+        if not (np.all(np.isfinite(self.force_n)) and np.all(np.isfinite(self.stimulation))):
+            return False
+        start, end = self.window_s
+        half = self.t_s >= 0.5 * (start + end)
+        if not np.any(half):
+            return True
+        stim = self.stimulation[half]
+        at_floor = np.mean(stim <= 0.0)
+        at_ceiling = np.mean(stim >= self.ceiling * 0.999)
+        if at_floor > 0.1 and at_ceiling > 0.1:
+            return False
+        peak = float(np.max(self.reference_n)) if self.reference_n.size else 0.0
+        err = np.abs(self.reference_n[half] - self.true_force_n[half])
+        return not (peak > 0 and float(np.mean(err)) > 0.5 * peak)
+
+
+def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec, duration_s: float,
+                   period_s: float, seed: int | None = None, ceiling: float | None = None, *,
+                   model: Any = None, window_s: tuple[float, float] | None = None) -> TrialRun:
+    """Run ``controller`` on ``participant`` for ``duration_s`` at ``period_s``.
+
+    ``model`` is the model the controller is reset with (its design model: the identified one in a
+    session; the participant's true model when None). ``ceiling`` defaults to the participant's tolerated
+    maximum (what the max-voltage test would find). ``window_s`` defaults to ``steady_state_window``.
+    """
+    if not (isinstance(duration_s, int | float) and math.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"duration_s: must be a finite number > 0, got {duration_s!r}")
+    if not (isinstance(period_s, int | float) and period_s > 0):
+        raise ValueError(f"period_s: must be > 0, got {period_s!r}")
+    if ceiling is None:
+        ceiling = participant.tolerated_max
+    h = float(period_s)
+    n = int(round(duration_s / h)) + 1
+    sim = SimulatedParticipant(participant, h, seed=seed)
+    controller.reset(reference, participant.model if model is None else model, float(ceiling))
+
+    t_s = [k * h for k in range(n)]
+    ref = [0.0] * n
+    force = [0.0] * n
+    true_force = [0.0] * n
+    command = [0.0] * n
+    stim = [0.0] * n
+    z1 = [0.0] * n
+    z2 = [0.0] * n
+    z3 = [0.0] * n
+    gain = [1.0] * n
+    ctrl_step = controller.step
+    sim_step = sim.step
+    ref_value = reference.value
+    has_observer = not math.isnan(controller.observer_state[0])
+    cap = float(ceiling)
+    y = 0.0
+    y_true = 0.0
+    g = 1.0
+    applied = 0.0
+    stop = False
+    for k in range(n):
+        t = t_s[k]
+        u = ctrl_step(t, y, applied)
+        applied = 0.0 if not u > 0.0 else (u if u < cap else cap)   # the gate (NaN -> 0)
+        ref[k] = ref_value(t)
+        force[k] = y
+        true_force[k] = y_true
+        command[k] = u
+        stim[k] = applied
+        gain[k] = g
+        if has_observer:
+            z1[k], z2[k], z3[k] = controller.observer_state
+        reading = sim_step(applied)
+        y = reading.force_n
+        y_true = reading.true_force_n
+        g = reading.fatigue_gain
+        stop = stop or reading.wants_to_stop
+    nan = np.full(n, np.nan)
+    return TrialRun(
+        t_s=np.asarray(t_s), reference_n=np.asarray(ref), force_n=np.asarray(force),
+        true_force_n=np.asarray(true_force), command=np.asarray(command), stimulation=np.asarray(stim),
+        z1=np.asarray(z1) if has_observer else nan, z2=np.asarray(z2) if has_observer else nan.copy(),
+        z3=np.asarray(z3) if has_observer else nan.copy(), fatigue_gain=np.asarray(gain),
+        window_s=window_s or steady_state_window(reference, duration_s), ceiling=cap, wanted_to_stop=stop)
+
+
+def mean_abs_error(controller: Any, reference: Any, participant: ParticipantSpec, duration_s: float,
+                   period_s: float, seed: int | None = None, *, model: Any = None,
+                   window_s: tuple[float, float] | None = None) -> float:
+    """Just the mean |e| on the window (tuning's inner loop): no arrays kept beyond the window's sum."""
+    run = simulate_trial(controller, reference, participant, duration_s, period_s, seed, model=model,
+                         window_s=window_s)
+    if not run.stable:
+        return math.inf
+    start, end = run.window_s
+    inside = (run.t_s >= start - 1e-9) & (run.t_s <= end + 1e-9)
+    return float(np.mean(np.abs(run.reference_n[inside] - run.force_n[inside])))
