@@ -1,0 +1,28 @@
+// The error statistics of a trial beside the paper's definitions (Tables 2-5; MATH.md section 4).
+
+import { fmt, h } from "./dom.js";
+
+export const METRIC_DEFINITIONS = [
+  ["max", "N", "maximum of |e| = |y_ref − y| on the steady-state window (paper Tables 2–5)"],
+  ["mean", "N", "mean of |e| on the window (Tables 2–5)"],
+  ["mode", "N", "most frequent |e|, rounded to 0.01 N, smallest on ties (Tables 2–5)"],
+  ["std", "N", "standard deviation of |e| on the window (Tables 2–5)"],
+  ["rmse", "N", "root mean square of e on the window (added; not in the paper)"],
+  ["overshoot", "N", "largest force above the reference after the first crossing (added)"],
+  ["rise_time_s", "s", "time from 10 % to 90 % of a step (added)"],
+  ["settling_time_s", "s", "time after which |e| stays within the settling band (added)"],
+];
+
+export function metricsTable(metrics, caption = "Error statistics") {
+  if (!metrics) return h("p", { class: "empty" }, "No statistics (the trial did not complete).");
+  const win = metrics.window_s;
+  const rows = METRIC_DEFINITIONS.map(([key, unit, def]) =>
+    h("tr", {}, h("th", { scope: "row" }, key), h("td", { class: "num", dataset: { metric: key } },
+      fmt(metrics[key], 3, unit)), h("td", { class: "def" }, def)));
+  return h("table", { class: "data metrics" },
+    h("caption", {}, caption + (Array.isArray(win) ? `: steady-state window ${fmt(win[0], 1)}–${fmt(win[1], 1)} s`
+      : "")),
+    h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "statistic"), h("th", { scope: "col" }, "value"),
+      h("th", { scope: "col" }, "definition"))),
+    h("tbody", {}, rows));
+}
