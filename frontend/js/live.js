@@ -75,25 +75,29 @@ export class LiveStream {
     this.handlers.onSamples?.(samples, msg);
   }
 
-  // Sequence numbers: per sample (seq) when the records carry them, else per batch.
+  // Sequence numbers: per sample (seq) when the records carry them, else per batch (seq_first/seq_last).
+  // A new trial starts a new count (the station's counter runs on between trials). The server also says
+  // how many batches it has dropped for this client so far ("dropped", cumulative).
   checkSequence(msg, samples) {
-    const first = samples[0].seq ?? msg.seq_first ?? msg.seq;
+    const head = samples[0];
+    const first = head.seq ?? msg.seq_first ?? msg.seq;
     const last = samples[samples.length - 1].seq ?? msg.seq_last ?? msg.seq;
     if (first === undefined || first === null) return;
-    const perSample = samples[0].seq !== undefined;
-    if (this.lastSeq !== null) {
-      const expected = this.lastSeq + 1;
-      if (first > expected) {
-        const missing = first - expected;
-        this.dropped += missing;
-        this.handlers.onGap?.({ missing, perSample, at_t_s: samples[0].t_s, total: this.dropped });
+    const trial = head.trial_id ?? null;
+    if (this.lastSeq !== null && trial === this.lastTrial && first > this.lastSeq + 1) {
+      const missing = first - this.lastSeq - 1;
+      this.dropped += missing;
+      this.handlers.onGap?.({ missing, at_t_s: head.t_s, total: this.dropped, trial_id: trial });
+    }
+    if (typeof msg.dropped === "number" && msg.dropped > (this.droppedBatches || 0)) {
+      this.droppedBatches = msg.dropped;
+      if (this.lastSeq === null) {
+        this.handlers.onGap?.({ missing: 0, at_t_s: head.t_s, total: this.dropped, trial_id: trial,
+          batches: msg.dropped });
       }
     }
-    if (msg.dropped) {
-      this.dropped += msg.dropped;
-      this.handlers.onGap?.({ missing: msg.dropped, perSample, at_t_s: samples[0].t_s, total: this.dropped });
-    }
     this.lastSeq = last;
+    this.lastTrial = trial;
   }
 
   close() {
@@ -131,26 +135,41 @@ export class LivePlot {
     this.reset(null);
   }
 
-  reset(trialId, { forceMax, stimMax, title } = {}) {
-    this.trialId = trialId;
+  // A new picture for a trial. Times are drawn from the trial's start t0 (station time of its first tick);
+  // without t0 the first sample received sets it.
+  reset(trialId, { forceMax, stimMax, title, t0 = null } = {}) {
+    this.trialId = trialId === null || trialId === undefined ? null : String(trialId);
+    this.t0 = t0;
     if (forceMax) this.forceMax = forceMax;
     if (stimMax) this.stimMax = stimMax;
     if (title !== undefined) this.title = title;
     this.pending = [];
     this.lastT = null;
     this.drawn = 0;
+    this.el.dataset.drawn = "0";
     const data = TRACES.map(([, name, line, yaxis]) => ({ name, x: [], y: [], mode: "lines", line, yaxis }));
     const layout = trialLayout({ forceMax: this.forceMax, stimMax: this.stimMax, xRange: [0, this.windowS],
       title: this.title });
     plotly().react(this.el, data, layout, { ...CONFIG, staticPlot: false });
-    this.el.dataset.trialId = trialId ?? "";
+    this.el.dataset.trialId = this.trialId ?? "";
+    this.el.dataset.t0 = t0 ?? "";
+  }
+
+  setRanges({ forceMax, stimMax }) {
+    if (forceMax) this.forceMax = forceMax;
+    if (stimMax) this.stimMax = stimMax;
+    plotly().relayout(this.el, { "yaxis.range": [0, this.forceMax], "yaxis2.range": [0, this.stimMax] });
   }
 
   // Keep only the newest window's worth while waiting for a frame (or while hidden).
   push(samples) {
     for (const s of samples) {
       if (this.trialId !== null && s.trial_id !== undefined && s.trial_id !== null
-          && s.trial_id !== this.trialId) continue;
+          && String(s.trial_id) !== this.trialId) continue;
+      if (this.t0 === null) {
+        this.t0 = s.t_s;
+        this.el.dataset.t0 = String(s.t_s);
+      }
       this.pending.push(s);
     }
     if (this.pending.length > this.maxPoints) this.pending.splice(0, this.pending.length - this.maxPoints);
@@ -170,12 +189,12 @@ export class LivePlot {
     const update = { x: TRACES.map(() => []), y: TRACES.map(() => []) };
     for (const s of batch) {
       TRACES.forEach(([key], i) => {
-        update.x[i].push(s.t_s);
+        update.x[i].push(s.t_s - this.t0);
         const v = s[key];
         update.y[i].push(v === null || v === undefined || Number.isNaN(v) ? null : v);
       });
     }
-    this.lastT = batch[batch.length - 1].t_s;
+    this.lastT = batch[batch.length - 1].t_s - this.t0;
     const start = Math.max(0, this.lastT - this.windowS);
     // Slide the fixed-width window before extendTraces redraws, so that one redraw does both.
     const xaxis = this.el.layout.xaxis;
@@ -183,12 +202,7 @@ export class LivePlot {
     xaxis.autorange = false;
     plotly().extendTraces(this.el, update, TRACES.map((_, i) => i), this.maxPoints);
     this.drawn += batch.length;
-  }
-
-  // The points now on screen, for the tests and the trial's summary: [{t_s, force_n, ...}].
-  points() {
-    const data = this.el.data || [];
-    return data.map((trace) => ({ name: trace.name, x: Array.from(trace.x), y: Array.from(trace.y) }));
+    this.el.dataset.drawn = String(this.drawn);
   }
 
   destroy() {

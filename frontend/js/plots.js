@@ -39,9 +39,11 @@ export function trialLayout({ forceMax, stimMax, xRange, title }) {
   });
 }
 
+// Times from the trial's first sample (the stored records carry the station's clock).
 export function trialTraces(samples) {
   const col = (k) => samples.map((s) => s[k]);
-  const t = col("t_s");
+  const t0 = samples.length ? samples[0].t_s : 0;
+  const t = samples.map((s) => s.t_s - t0);
   const traces = [
     { name: "reference", x: t, y: col("reference_n"), mode: "lines",
       line: { color: COLOURS.reference, dash: "dash", width: 2 } },

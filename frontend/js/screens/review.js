@@ -62,7 +62,7 @@ export async function render(main, params) {
     plotly().newPlot(plotEl, trialTraces(samples), trialLayout({
       forceMax: Math.max(finiteMax(samples.map((s) => s.force_n), 1), ref) * 1.15,
       stimMax: finiteMax(samples.map((s) => s.stimulation), 1) * 1.1 || 1,
-      xRange: samples.length ? [samples[0].t_s, samples[samples.length - 1].t_s] : undefined,
+      xRange: samples.length ? [0, samples[samples.length - 1].t_s - samples[0].t_s] : undefined,
     }), CONFIG);
     samplesNote.textContent = `${samples.length} samples.` +
       (samples.length ? ` Zoom with the mouse; double-click to reset.` : "");

@@ -48,12 +48,35 @@ export function createProcedurePanel(sessionId) {
     message(msg, "Stopping: stimulation is ramping down.", "ok");
   }));
 
+  let ranges = { forceMax: 30, stimMax: 100 };
+
   function ensurePlot() {
-    if (!plot) plot = new LivePlot(plotEl, { windowS: 20 });
+    if (!plot) plot = new LivePlot(plotEl, { windowS: 20, ...ranges });
     return plot;
   }
 
-  function setActive(trial, { forceMax, stimMax } = {}) {
+  // The plot follows the stream: a sample of a new trial starts a new picture at once, before the REST
+  // view of the session has caught up, so that no point of the trial is missed.
+  const starts = new Map(); // trial id -> station time of its first tick (from procedure_started)
+
+  function followTrial(trialId) {
+    const p = ensurePlot();
+    const id = String(trialId);
+    if (p.trialId !== id) {
+      p.reset(id, { ...ranges, t0: starts.get(id) ?? null });
+      gapNote.hidden = true;
+    }
+    return p;
+  }
+
+  // procedure_started carries the station time of the tick before the procedure's first one.
+  function onEvent(event, periodS) {
+    if (event.kind === "procedure_started" && event.trial_id != null && typeof event.t_s === "number") {
+      starts.set(String(event.trial_id), event.t_s + (periodS || 0.01));
+    }
+  }
+
+  function setActive(trial, newRanges = {}) {
     const wasId = active && active.trial_id;
     active = trial;
     const running = Boolean(trial);
@@ -62,10 +85,12 @@ export function createProcedurePanel(sessionId) {
     stopParticipant.textContent = running && trial.kind === "max_voltage_test"
       ? "Participant asks to stop (marks the tolerance)" : "Participant asks to stop";
     stopParticipant.classList.toggle("armed", running);
-    if (running && trial.trial_id !== wasId) {
+    if (newRanges.forceMax) ranges = { ...ranges, ...newRanges };
+    if (running && String(trial.trial_id) !== String(wasId)) {
       title.textContent = `Live: ${KIND_TITLE[trial.kind] || trial.kind} (trial #${trial.trial_id})`;
-      ensurePlot().reset(trial.trial_id, { forceMax, stimMax });
-      gapNote.hidden = true;
+      const p = ensurePlot();
+      if (p.trialId !== String(trial.trial_id)) followTrial(trial.trial_id);
+      else p.setRanges(ranges);
       message(msg, "");
       progress.value = 0;
       progressText.textContent = "Starting…";
@@ -79,15 +104,16 @@ export function createProcedurePanel(sessionId) {
   function onSamples(samples) {
     lastSample = samples[samples.length - 1];
     reading.textContent = `force ${fmt(lastSample.force_n)} N · stimulation ${fmt(lastSample.stimulation, 1)}`;
-    if (!active) return;
-    ensurePlot().push(samples);
-    const t = lastSample.t_s;
-    if (active.duration_s) {
+    const inTrial = samples.filter((x) => x.trial_id !== null && x.trial_id !== undefined);
+    if (!inTrial.length) return;
+    followTrial(inTrial[0].trial_id).push(inTrial);
+    const t = plot.t0 !== null ? lastSample.t_s - plot.t0 : 0;
+    if (active && active.duration_s) {
       progress.max = active.duration_s;
       progress.value = Math.min(t, active.duration_s);
       progressText.textContent = `${fmt(t, 1)} s of ${fmt(active.duration_s, 1)} s`;
     } else {
-      progress.removeAttribute("value"); // indeterminate: the staircase climbs until the stop
+      progress.removeAttribute("value"); // indeterminate: e.g. the staircase climbs until the stop
       progressText.textContent = `${fmt(t, 1)} s · stimulation ${fmt(lastSample.stimulation, 1)}`;
     }
   }
@@ -103,6 +129,7 @@ export function createProcedurePanel(sessionId) {
     setActive,
     onSamples,
     onGap,
+    onEvent,
     lastSample: () => lastSample,
     active: () => active,
     plot: () => plot,

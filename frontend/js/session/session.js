@@ -158,6 +158,7 @@ export async function render(main, params, ctx) {
     onSamples: (samples) => panel.onSamples(samples),
     onGap: (gap) => panel.onGap(gap),
     onEvent: (event) => {
+      panel.onEvent(event, stationStatus().period_s);
       if (["procedure_started", "procedure_finished", "procedure_aborted", "fault", "estop", "release"]
         .includes(event.kind)) load();
       if (event.kind === "procedure_aborted" || event.kind === "fault") {
