@@ -60,7 +60,7 @@ export async function render(main, params, ctx) {
 
   async function load() {
     try {
-      const page = await api.get(`/participants${query({ q: search.value.trim(), limit: 200 })}`);
+      const page = await api.get(`/participants${query({ search: search.value.trim(), limit: 200 })}`);
       const rows = items(page);
       listBox.replaceChildren(table([
         { label: "Code", render: (r) => h("a", { href: `#/participants/${r.id}` }, r.code) },

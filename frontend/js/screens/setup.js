@@ -7,7 +7,13 @@ import { showBanner } from "../station.js";
 const MIN_PASSWORD = 8;
 
 export async function render(main, params, ctx) {
-  const username = h("input", { name: "username", autocomplete: "username", required: true });
+  const username = h("input", { name: "username", autocomplete: "username", required: true,
+    pattern: "[A-Za-z0-9_.@-]+" });
+  // The server prints a one-time link /#/setup?token=... when it starts without any user.
+  const token = h("input", { name: "token", required: true, value: params.get("token") || "",
+    autocomplete: "off" });
+  const tokenField = field("Setup token", token, "From the one-time link fesdash serve printed at start-up.");
+  tokenField.hidden = Boolean(params.get("token"));
   const password = h("input", { name: "password", type: "password", autocomplete: "new-password",
     required: true, minlength: MIN_PASSWORD });
   const repeat = h("input", { name: "repeat", type: "password", autocomplete: "new-password", required: true });
@@ -16,7 +22,8 @@ export async function render(main, params, ctx) {
   const form = h("form", { class: "card narrow", "aria-labelledby": "setup-title" },
     h("h1", { id: "setup-title" }, "First-run setup"),
     h("p", {}, "No user exists yet. Create the first administrator; they can then add clinicians."),
-    field("User name", username),
+    tokenField,
+    field("User name", username, "Letters, digits and _ . @ -"),
     field("Password", password, `At least ${MIN_PASSWORD} characters.`),
     field("Repeat the password", repeat),
     submit, msg);
@@ -28,9 +35,9 @@ export async function render(main, params, ctx) {
       return;
     }
     withButton(submit, msg, async () => {
-      const body = { username: username.value, password: password.value };
-      await api.post("/auth/setup", body, { quiet401: true });
-      const result = await api.post("/auth/login", body, { quiet401: true });
+      const body = { token: token.value.trim(), username: username.value, password: password.value };
+      // Setup logs the new administrator in at once.
+      const result = await api.post("/auth/setup", body, { quiet401: true });
       setCsrfToken(result && (result.csrf_token || result.csrf));
       await ctx.refreshUser();
       showBanner("Administrator created. Add clinicians under Users.", "info");

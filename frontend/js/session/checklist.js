@@ -24,7 +24,7 @@ export function create({ sessionId, reload }) {
   const update = () => { confirm.disabled = !boxes.every((b) => b.input.checked) || confirm.dataset.done === "1"; };
   for (const b of boxes) b.input.addEventListener("change", update);
   confirm.addEventListener("click", () => withButton(confirm, msg, async () => {
-    const body = Object.fromEntries(boxes.map((b) => [b.key, b.input.checked]));
+    const body = { confirmed: true, items: Object.fromEntries(boxes.map((b) => [b.key, b.input.checked])) };
     await api.post(`/sessions/${sessionId}/checklist`, body);
     await reload();
   }));
@@ -43,7 +43,7 @@ export function create({ sessionId, reload }) {
     },
     update(s) {
       const done = Boolean(s.session.checklist_confirmed_at);
-      const saved = s.session.checklist || {};
+      const saved = (s.session.checklist && s.session.checklist.items) || {};
       for (const b of boxes) {
         if (done) b.input.checked = saved[b.key] !== false;
         b.input.disabled = done || s.closed;

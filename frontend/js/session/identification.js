@@ -10,7 +10,25 @@ import { field, fmt, h, message, table, withButton } from "../dom.js";
 export function identificationOf(trial) {
   if (!trial) return null;
   const r = trial.result || {};
-  return r.identification || (r.irc ? r : null) || (trial.model && trial.model.irc ? trial.model : null);
+  return r.identification || (r.irc ? r : null);
+}
+
+// The identification report of a completed trial (the "identification" object of DESIGN.md section 5):
+// from the trial's result, or from the participant's model history, where each model keeps its report.
+async function loadIdentification(summary) {
+  const trial = await api.get(`/trials/${summary.id}`);
+  let ident = identificationOf(trial);
+  let model = trial.model && trial.model.irc ? trial.model : null;
+  if (!ident || !model) {
+    const models = await api.get(`/participants/${trial.participant_id}/models`);
+    const m = (Array.isArray(models) ? models : models.items || []).find((x) => x.trial_id === trial.id);
+    if (m) {
+      ident = ident || m.identification;
+      model = model || m.model;
+    }
+  }
+  if (ident && !model) model = { irc: ident.irc, lad: ident.lad, tau: ident.tau };
+  return { trial, ident, model };
 }
 
 function fitTable(ident) {
@@ -43,9 +61,13 @@ export function create({ sessionId, reload }) {
     await reload();
   }));
 
-  async function showResult(trial, ident, unit) {
-    shownTrial = trial.id;
-    const model = trial.model && trial.model.irc ? trial.model : { irc: ident.irc, lad: ident.lad, tau: ident.tau };
+  async function showResult(summary, unit) {
+    shownTrial = summary.id;
+    const { trial, ident, model } = await loadIdentification(summary);
+    if (!ident || !ident.irc) {
+      message(msg, `Identification trial #${trial.id} has no fitted model.`, "warning");
+      return;
+    }
     summary.replaceChildren(h("dl", { class: "facts" },
       h("dt", {}, "f_max"), h("dd", {}, `${fmt(ident.irc.f_max)} N`),
       h("dt", {}, "t_min / t_max"), h("dd", {}, `${fmt(ident.irc.t_min, 1)} / ${fmt(ident.irc.t_max, 1)} ${unit}`),
@@ -100,9 +122,8 @@ export function create({ sessionId, reload }) {
       mode.disabled = Boolean(reason);
       message(why, reason, "info");
       const last = s.lastOf("identification");
-      const ident = identificationOf(last);
-      if (last && last.status === "completed" && ident && ident.irc && shownTrial !== last.id) {
-        showResult(last, ident, s.unit).catch((err) => message(msg, err.detail || err.message, "error"));
+      if (last && last.status === "completed" && s.model && shownTrial !== last.id) {
+        showResult(last, s.unit).catch((err) => message(msg, err.detail || err.message, "error"));
       } else if (last && ["aborted", "interrupted"].includes(last.status) && shownTrial !== last.id) {
         message(msg, `Identification trial #${last.id} ${last.status}` +
           (last.reason ? `: ${last.reason}` : "") + ".", "warning");

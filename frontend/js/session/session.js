@@ -15,18 +15,13 @@ import * as mvt from "./mvt.js";
 import * as identification from "./identification.js";
 import * as tuning from "./tuning.js";
 import * as tracking from "./tracking.js";
-import { identificationOf } from "./identification.js";
 
 const STATUS_ICON = { done: "✔", running: "⚡", available: "○", locked: "🔒" };
 const list = (page) => (Array.isArray(page) ? page : (page && (page.items || page.trials)) || []);
 
-function modelFrom(session, trials) {
-  if (session.model && session.model.irc) return session.model;
-  const ident = trials.filter((t) => t.kind === "identification" && t.status === "completed").at(-1);
-  if (!ident) return null;
-  if (ident.model && ident.model.irc) return ident.model;
-  const r = identificationOf(ident);
-  return r && r.irc ? { irc: r.irc, lad: r.lad, tau: r.tau } : null;
+// The model the station uses for this session: the newest one identified in it (GET /sessions/{id}).
+function modelFrom(session) {
+  return session.model && session.model.irc ? session.model : null;
 }
 
 export async function render(main, params, ctx) {
@@ -46,7 +41,7 @@ export async function render(main, params, ctx) {
 
   const panel = createProcedurePanel(sessionId);
   const reload = () => load();
-  const tuningStep = tuning.create({ onChange: () => state && updateAll() });
+  const tuningStep = tuning.create({ sessionId, onChange: () => state && updateAll() });
   const steps = [
     checklist.create({ sessionId, reload }),
     devices.create({ sessionId, reload, panel }),
@@ -130,7 +125,7 @@ export async function render(main, params, ctx) {
     trials.sort((a, b) => a.id - b.id);
     const running = trials.filter((t) => t.status === "running").at(-1);
     const virtual = session.device === "virtual";
-    const model = modelFrom(session, trials);
+    const model = modelFrom(session);
     const toleratedMax = session.tolerated_max ?? null;
     const active = running ? {
       trial_id: running.id, kind: running.kind,

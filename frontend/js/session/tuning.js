@@ -28,7 +28,7 @@ export function describeReference(r) {
   return r.kind === "sine" ? `sine ${r.amplitude} N / ${r.period_s} s` : `${r.kind} ${r.amplitude} N`;
 }
 
-export function create({ onChange }) {
+export function create({ sessionId, onChange }) {
   const controller = h("select", { name: "controller", id: "controller" },
     CONTROLLERS.map(([v, label]) => h("option", { value: v }, label)));
   const kind = h("select", { name: "kind", id: "reference-kind" },
@@ -80,7 +80,8 @@ export function create({ onChange }) {
   go.addEventListener("click", () => withButton(go, msg, async () => {
     const s = spec();
     message(msg, "Simulating…", "info");
-    const result = await api.post("/simulate", { ...s, model });
+    // The preview runs on this session's identified model, the one the station designs the controller for.
+    const result = await api.post("/simulate", { ...s, session_id: sessionId });
     const samples = toRecords(result.samples || result.run || result.trial || result);
     const fMax = (model.irc && model.irc.f_max) || finiteMax(samples.map((x) => x.force_n), 30);
     plotly().react(plotEl, trialTraces(samples), trialLayout({
