@@ -43,13 +43,24 @@ class TrialRun:
         return compute_metrics(self.t_s, self.reference_n, self.force_n, self.window_s)
 
     @property
+    def activity_percent(self) -> float:
+        """RMS of the tick-to-tick change of the stimulation on the window, in % of the ceiling: how hard
+        the command chatters (0 for a smooth one; a loop that estimates and "compensates" white input noise
+        through a delay can swing between 0 and the ceiling every few ticks, which no stimulator should)."""
+        start, _ = self.window_s
+        s = self.stimulation[self.t_s >= start - 1e-9]
+        if s.size < 2 or self.ceiling <= 0:
+            return 0.0
+        return float(np.sqrt(np.mean(np.diff(s) ** 2)) / self.ceiling * 100.0)
+
+    @property
     def stable(self) -> bool:
         """False for a run that diverged or settled into a limit cycle.
 
         A run is unstable if anything is not finite, or if in the second half of the steady-state window the
-        stimulation swings between the floor and the ceiling (more than 10 % of the ticks at each rail
-        while the reference asks for neither), or the true force's error there is larger than half the
-        reference's peak.
+        stimulation swings between the floor and the ceiling (more than 10 % of the ticks at each rail), or
+        the true force's error there is larger than half the reference's peak. (A small limit cycle against
+        the floor is not caught here; it shows in ``activity_percent``, which tuning penalises.)
         """
         if not (np.all(np.isfinite(self.force_n)) and np.all(np.isfinite(self.stimulation))):
             return False

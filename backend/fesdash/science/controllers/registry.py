@@ -15,11 +15,12 @@ from fesdash.science.controllers.hybrid_adrc import AdrcController
 from fesdash.science.controllers.pid import PidController
 
 #: The project's default hybrid ADRC (what the benchmark shows to work; ``design_controller`` tunes
-#: ``wc``/``wo`` for each identified model): the paper's structure (TD, ESO with Time Delay 2, state
-#: feedback, inverse IRC) with a linear, bandwidth-parametrised ESO and feedback, and both options beyond
-#: the paper switched on (reference-derivative feedforward from the TD, preview by tau).
+#: ``wc``, ``wo`` and ``td_r`` for each identified model, these are the tuner's values for the paper
+#: participant): the paper's structure (TD, ESO with Time Delay 2, state feedback, inverse IRC) with a
+#: linear, bandwidth-parametrised ESO and feedback, and both options beyond the paper switched on
+#: (reference-derivative feedforward from the TD, preview by tau).
 HYBRID_ADRC: dict[str, Any] = {
-    "td": True, "td_r": 400.0, "eso": "linear", "wo": 25.0, "nlsef": "linear", "wc": 5.0,
+    "td": True, "td_r": 2850.0, "eso": "linear", "wo": 11.0, "nlsef": "linear", "wc": 3.6,
     "delayed_input": True, "model_assisted": False, "derivative_feedforward": True, "preview": True,
 }
 #: The paper's published values (sec. 3.2), our reading: fal ESO and fal NLSEF with the one alpha and

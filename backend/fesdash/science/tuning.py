@@ -1,0 +1,220 @@
+"""Tuning from an identified model (issue 4, MATH.md section 3).
+
+``tune(name, model, period_s)`` chooses a controller's parameters by minimising the tracking error over
+the paper's references (step 10 N, sine 15 N / 8 s, their steady-state windows) *and* over perturbed
+models (IRC gain -30 % and +20 %, tau 1.5x, LAD poles -20 % and +20 %, and the worst of these together),
+with the paper's input disturbance and sensor noise (fixed seeds: the same noise for every candidate), so
+that the result is robust rather than fitted to one model. The controller is always designed on the
+*nominal* model; only the simulated participant is perturbed.
+
+Every tunable controller goes through the same search with the same objective and the same budget of
+evaluations (a fair comparison): a 3 x 3 (x 3) grid in log space around a model-based starting point, then
+Nelder-Mead in log space from the best grid point. The starting points:
+
+- ``pid``: the IMC rule for ``b0 / (s^2 + a1 s + a0) e^(-tau s)`` with closed-loop time ``lam``:
+  ``Kp = a1 / (b0 lam)``, ``Ki = a0 / (b0 lam)``, ``Kd = 1 / (b0 lam)``; ``lam = 3 tau`` (at least 0.15 s)
+  gives MATH.md's reference point on the paper participant (4.44, 3.33, 2.22). Searched: ``lam`` and
+  multipliers of ``Ki`` and ``Kd``. ``pid-plain``: the same, divided by the IRC's mean slope.
+- ``hybrid-adrc``: ``wc``, ``wo`` and the TD's ``r``; ``ladrc``: ``wc``, ``wo``.
+
+``tune_paper_order`` is the manual path of the paper (sec. 3.2): TD first, then the ESO until it tracks the
+states, then the state feedback.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from fesdash.science.closed_loop import simulate_trial
+from fesdash.science.controllers.registry import PRESETS, make_controller
+from fesdash.science.model import HammersteinModel
+from fesdash.science.participant import ParticipantSpec
+from fesdash.science.references import SineReference, StepReference
+
+#: What an unstable candidate costs (N): far above any stable one, finite for Nelder-Mead.
+UNSTABLE_COST = 100.0
+#: N of cost per % (of the ceiling) of RMS tick-to-tick stimulation change. Without it the tuner picks
+#: chattering loops: with the paper's harsh input noise behind a 0.1 s delay, a fast observer "compensates"
+#: white noise it sees too late, the stimulation swings between 0 and the ceiling, and the slow LAD filters
+#: that into a small force error. No participant should get that; the weight makes 10 % of activity cost
+#: as much as 0.1 N of mean error. The same weight for every controller.
+ACTIVITY_WEIGHT_N = 0.01
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    irc_gain: float = 1.0
+    tau_factor: float = 1.0
+    pole_factor: float = 1.0
+
+    def apply(self, model: HammersteinModel) -> HammersteinModel:
+        irc = model.irc.scaled(self.irc_gain) if self.irc_gain != 1.0 else model.irc
+        lad = model.lad.with_poles_scaled(self.pole_factor) if self.pole_factor != 1.0 else model.lad
+        return HammersteinModel(irc, lad, model.tau_s * self.tau_factor)
+
+
+PERTURBATIONS: tuple[Perturbation, ...] = (
+    Perturbation(),
+    Perturbation(irc_gain=0.7),
+    Perturbation(irc_gain=1.2),
+    Perturbation(tau_factor=1.5),
+    Perturbation(pole_factor=0.8),
+    Perturbation(pole_factor=1.2),
+    Perturbation(irc_gain=0.7, tau_factor=1.5, pole_factor=0.8),
+)
+#: (reference, duration_s): the paper's references at their protocol lengths (MATH.md section 4).
+TUNING_REFERENCES = ((StepReference(10.0), 7.0), (SineReference(15.0, 8.0), 16.0))
+TUNABLE = ("hybrid-adrc", "ladrc", "pid", "pid-plain")
+NOISE_SEED = 20220101
+
+
+@dataclass(frozen=True)
+class TuningResult:
+    name: str
+    parameters: dict[str, Any]
+    cost_n: float                  # mean (|e| + activity penalty) over references x perturbed models (N)
+    nominal_cost_n: float          # the same on the nominal model only
+    evaluations: int
+
+    def to_json(self) -> dict[str, Any]:
+        return {"controller": self.name, "parameters": self.parameters, "cost_n": round(self.cost_n, 4),
+                "nominal_cost_n": round(self.nominal_cost_n, 4), "evaluations": self.evaluations}
+
+
+class Objective:
+    """Mean over references x perturbed models of (mean |e| on the steady-state window + the activity
+    penalty), for one controller."""
+
+    def __init__(self, name: str, model: HammersteinModel, period_s: float, *, tolerated_max: float,
+                 input_noise_std: float, sensor_noise_std: float,
+                 perturbations: tuple[Perturbation, ...] = PERTURBATIONS,
+                 references: tuple = TUNING_REFERENCES) -> None:
+        self.name, self.model, self.period_s = name, model, period_s
+        self.references = tuple(r for r in references if r[0].peak_n < 0.9 * model.f_max_n)
+        if not self.references:
+            raise ValueError(f"model: f_max {model.f_max_n:.3g} N is too small for the tuning references")
+        self.cases = [ParticipantSpec(p.apply(model), tolerated_max, input_noise_std, sensor_noise_std,
+                                      None, NOISE_SEED + i) for i, p in enumerate(perturbations)]
+        self.evaluations = 0
+
+    def costs(self, parameters: dict[str, Any], cases: list[ParticipantSpec] | None = None) -> list[float]:
+        self.evaluations += 1
+        out = []
+        for spec in cases or self.cases:
+            for ref, duration in self.references:
+                controller = make_controller(self.name, self.period_s, parameters)
+                run = simulate_trial(controller, ref, spec, duration, self.period_s, model=self.model)
+                if not run.stable:
+                    out.append(UNSTABLE_COST)
+                    continue
+                start, _ = run.window_s
+                inside = run.t_s >= start - 1e-9
+                error = float(np.mean(np.abs(run.reference_n[inside] - run.force_n[inside])))
+                out.append(error + ACTIVITY_WEIGHT_N * run.activity_percent)
+        return out
+
+    def __call__(self, parameters: dict[str, Any]) -> float:
+        return float(np.mean(self.costs(parameters)))
+
+
+# ------------------------------------------------------------------------------ search spaces
+
+
+def _irc_slope(model: HammersteinModel) -> float:
+    irc = model.irc
+    return irc.f_max_n / max(irc.t_max - irc.t_min, 1e-6)
+
+
+def _space(name: str, model: HammersteinModel, period_s: float):
+    """(start vector in log space, grid offsets per dimension, builder(x) -> parameters)."""
+    lad, tau = model.lad, model.tau_s
+    wo_cap = 0.6 / period_s
+    if name in ("pid", "pid-plain"):
+        lam0 = max(3.0 * tau, 0.15)
+        scale = 1.0 if name == "pid" else 1.0 / _irc_slope(model)
+
+        def build(x):
+            lam = math.exp(x[0])
+            base = scale / (lad.b0 * lam)
+            return {**PRESETS[name], "kp": lad.a1 * base, "ki": lad.a0 * base * math.exp(x[1]),
+                    "kd": base * math.exp(x[2])}
+
+        return np.array([math.log(lam0), 0.0, 0.0]), [0.7, 0.7, 0.7], build
+    if name == "hybrid-adrc":
+        def build(x):
+            return {**PRESETS[name], "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap),
+                    "td_r": math.exp(x[2])}
+
+        wc0 = min(5.0, 0.5 / max(tau, 0.02))
+        return np.array([math.log(wc0), math.log(min(25.0, wo_cap)), math.log(400.0)]), [0.7, 0.7, 1.4], build
+    if name == "ladrc":
+        def build(x):
+            return {**PRESETS[name], "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap)}
+
+        wc0 = min(4.0, 0.4 / max(tau, 0.02))
+        return np.array([math.log(wc0), math.log(min(20.0, wo_cap))]), [0.7, 0.7], build
+    raise ValueError(f"controller: {name!r} is not tunable (tunable: {', '.join(TUNABLE)})")
+
+
+def tune(name: str, model: HammersteinModel, period_s: float, *, tolerated_max: float | None = None,
+         input_noise_std: float | None = None, sensor_noise_std: float = 0.05, budget: int = 90,
+         perturbations: tuple[Perturbation, ...] = PERTURBATIONS) -> TuningResult:
+    """Robust parameters for ``name`` on ``model`` (see the module docstring).
+
+    ``tolerated_max`` is the ceiling (default: the IRC's ``t_max``); ``input_noise_std`` defaults to the
+    paper's disturbance read harshly, 0.15 x ``tolerated_max`` (MATH.md section 4). ``budget`` is the number
+    of candidate evaluations (the same for every controller).
+    """
+    if tolerated_max is None:
+        tolerated_max = float(model.irc.t_max)
+    if input_noise_std is None:
+        input_noise_std = 0.15 * tolerated_max
+    objective = Objective(name, model, period_s, tolerated_max=tolerated_max,
+                          input_noise_std=input_noise_std, sensor_noise_std=sensor_noise_std,
+                          perturbations=perturbations)
+    x0, steps, build = _space(name, model, period_s)
+    grid = np.stack(np.meshgrid(*[[-s, 0.0, s] for s in steps], indexing="ij"), -1).reshape(-1, len(steps))
+    cache: dict[tuple, float] = {}
+
+    def f(x: np.ndarray) -> float:
+        key = tuple(np.round(x, 6))
+        if key not in cache:
+            cache[key] = objective(build(x))
+        return cache[key]
+
+    best_x, best = x0, math.inf
+    for offset in grid:
+        value = f(x0 + offset)
+        if value < best:
+            best_x, best = x0 + offset, value
+    remaining = max(budget - len(grid), 0)
+    if remaining:
+        res = minimize(f, best_x, method="Nelder-Mead",
+                       options={"maxfev": remaining, "xatol": 0.02, "fatol": 1e-3,
+                                "initial_simplex": best_x + np.vstack([np.zeros(len(steps)),
+                                                                       np.diag(np.array(steps) / 2)])})
+        if res.fun < best:
+            best_x, best = res.x, float(res.fun)
+    params = build(best_x)
+    nominal = float(np.mean(objective.costs(params, objective.cases[:1])))
+    return TuningResult(name, _rounded(params), best, nominal, len(cache))
+
+
+def _rounded(params: dict[str, Any]) -> dict[str, Any]:
+    return {k: (float(f"{v:.4g}") if isinstance(v, float) else v) for k, v in params.items()}
+
+
+def design_parameters(name: str, model: HammersteinModel, period_s: float, *,
+                      tolerated_max: float | None = None, input_noise_std: float | None = None,
+                      sensor_noise_std: float = 0.05) -> dict[str, Any]:
+    """The station's design procedure: the robust tuner for the tunable controllers, the paper's
+    published values (nothing to choose) for ``hybrid-adrc-paper``."""
+    if name == "hybrid-adrc-paper":
+        return dict(PRESETS[name])
+    return tune(name, model, period_s, tolerated_max=tolerated_max, input_noise_std=input_noise_std,
+                sensor_noise_std=sensor_noise_std).parameters
