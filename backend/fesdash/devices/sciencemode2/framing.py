@@ -48,7 +48,12 @@ _CRC_POLY = 0x07
 
 
 class FramingError(ValueError):
-    """A frame that the document does not allow: the message says what is wrong with it."""
+    """A frame that the document does not allow: the message says what is wrong with it. ``frame`` holds
+    the refused frame when it was complete (a receiver answers a bad checksum with a transfer error)."""
+
+    def __init__(self, message: str, frame: bytes | None = None) -> None:
+        super().__init__(message)
+        self.frame = frame
 
 
 def _crc_table() -> tuple[int, ...]:
@@ -214,5 +219,5 @@ class FrameReader:
             try:
                 results.append(decode_frame(frame))
             except FramingError as exc:
-                results.append(exc)
+                results.append(FramingError(str(exc), frame))
         return results

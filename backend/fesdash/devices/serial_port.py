@@ -1,0 +1,77 @@
+"""Opening a serial port for a driver: exclusively, non-blocking, with a message a clinician understands.
+
+PORT is anything ``serial.serial_for_url`` accepts (``/dev/ttyUSB0``, ``COM3``, ``socket://host:port``,
+``loop://``). Local ports are locked (pyserial ``exclusive=True``: ``flock`` on POSIX), so a second station
+on the same port is refused instead of interleaving its bytes with the first one's. URL handlers that have
+no notion of a lock (``loop://``, ``socket://``) open without it.
+
+Reads never block (timeout 0): the control tick takes what has arrived. Writes may wait a few
+milliseconds for the driver's buffer, never longer (``write_timeout``), then count as a device fault.
+"""
+
+from __future__ import annotations
+
+import serial
+
+from fesdash.devices.base import DeviceError
+
+_LOCKABLE = ("Serial",)  # pyserial's native port classes (serialposix / serialwin32) honour `exclusive`
+
+
+def open_serial(url: str, *, baudrate: int, parity: str = serial.PARITY_NONE,
+                bytesize: int = serial.EIGHTBITS, stopbits: float = serial.STOPBITS_ONE,
+                write_timeout_s: float = 0.02, what: str = "device") -> serial.SerialBase:
+    """Open ``url`` for ``what`` (a name used in messages). Raises :class:`DeviceError` saying why not."""
+    if not url or not url.strip():
+        raise DeviceError(f"no serial port given for the {what}")
+    try:
+        port = serial.serial_for_url(url, do_not_open=True, baudrate=baudrate, parity=parity,
+                                     bytesize=bytesize, stopbits=stopbits, timeout=0,
+                                     write_timeout=write_timeout_s)
+    except (ValueError, serial.SerialException) as exc:
+        raise DeviceError(f"{what}: {url!r} is not a serial port pyserial can open ({exc})") from None
+    if type(port).__name__ in _LOCKABLE:
+        port.exclusive = True
+    try:
+        port.open()
+    except serial.SerialException as exc:
+        text = str(exc)
+        if "exclusively lock" in text or "Resource temporarily unavailable" in text:
+            raise DeviceError(f"{what}: port {url} is already in use by another program (another fesdash "
+                              "station?); close it there first") from None
+        if "No such file" in text or "could not open port" in text.lower():
+            raise DeviceError(f"{what}: cannot open port {url}: is the device plugged in and the name "
+                              f"right? ({text})") from None
+        raise DeviceError(f"{what}: cannot open port {url}: {text}") from None
+    except OSError as exc:
+        raise DeviceError(f"{what}: cannot open port {url}: {exc}") from None
+    return port
+
+
+def read_available(port: serial.SerialBase, what: str) -> bytes:
+    """Whatever has arrived, without waiting; a vanished port becomes a :class:`DeviceError`."""
+    # read() with timeout 0 polls (select) rather than asking in_waiting, so that a port whose other end
+    # vanished (EIO on a pseudo-terminal, an unplugged USB adapter) is reported instead of looking quiet.
+    chunks = []
+    try:
+        for _ in range(64):  # bounded: at most 256 kB per tick
+            chunk = port.read(4096)
+            chunks.append(chunk)
+            if len(chunk) < 4096:
+                break
+        return b"".join(chunks)
+    except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+        # TypeError/AttributeError: pyserial's posix read on a port closed under it (fd gone)
+        raise DeviceError(f"{what}: the serial connection was lost ({exc or type(exc).__name__})") from None
+
+
+def write_all(port: serial.SerialBase, data: bytes, what: str) -> None:
+    try:
+        written = port.write(data)
+    except serial.SerialTimeoutException:
+        raise DeviceError(f"{what}: the device does not take data (write timed out); is it still "
+                          "connected?") from None
+    except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+        raise DeviceError(f"{what}: the serial connection was lost ({exc or type(exc).__name__})") from None
+    if written is not None and written != len(data):
+        raise DeviceError(f"{what}: only {written} of {len(data)} bytes went out")
