@@ -35,9 +35,11 @@ export function normaliseStatus(raw) {
     ...s,
     state,
     intensity: s.intensity ?? s.stimulation ?? null,
-    unit: s.unit || s.intensity_unit || (s.devices && s.devices.unit) || "",
+    unit: s.unit || (s.limits && s.limits.unit) || "",
     fault_reason: s.fault_reason || s.reason || null,
-    virtual: s.virtual ?? s.is_virtual ?? (s.devices ? s.devices.virtual : undefined),
+    // The open session's devices; with none open, what the station is configured with.
+    virtual: s.is_virtual ?? s.virtual ?? (s.devices === "virtual" ? true : s.devices === "serial" ? false
+      : undefined),
   };
 }
 
@@ -68,11 +70,11 @@ export function applyStatus(raw) {
     kind.className = "badge devices-kind devices-real";
   }
   document.getElementById("estop-release").hidden = !(current.state === "estop" && loggedIn);
-  const loop = current.loop || current.timing;
-  if (loop) {
-    const p99 = loop.lateness_p99_ms ?? loop.p99_ms;
-    const max = loop.lateness_max_ms ?? loop.max_ms;
-    const overruns = loop.overruns ?? loop.overrun_count;
+  const loop = current.loop;
+  if (loop && loop.lateness_ms) {
+    const p99 = loop.lateness_ms.p99;
+    const max = loop.lateness_ms.max;
+    const overruns = loop.overruns;
     document.getElementById("loop-timing").textContent =
       `Control loop: lateness p99 ${num(p99)} ms, max ${num(max)} ms, overruns ${overruns ?? "–"}`;
   }
