@@ -178,7 +178,10 @@ def tune(name: str, model: HammersteinModel, period_s: float, *, tolerated_max: 
                           input_noise_std=input_noise_std, sensor_noise_std=sensor_noise_std,
                           perturbations=perturbations)
     x0, steps, build = _space(name, model, period_s)
-    grid = np.stack(np.meshgrid(*[[-s, 0.0, s] for s in steps], indexing="ij"), -1).reshape(-1, len(steps))
+    k = len(steps)
+    grid = np.stack(np.meshgrid(*[[-s, 0.0, s] for s in steps], indexing="ij"), -1).reshape(-1, k)
+    if budget < len(grid) + k + 1:            # a small budget: the centre and a star along each axis
+        grid = np.vstack([np.zeros(k), np.diag(steps), -np.diag(steps)])
     cache: dict[tuple, float] = {}
 
     def f(x: np.ndarray) -> float:
@@ -192,7 +195,7 @@ def tune(name: str, model: HammersteinModel, period_s: float, *, tolerated_max: 
         value = f(x0 + offset)
         if value < best:
             best_x, best = x0 + offset, value
-    remaining = max(budget - len(grid), 0)
+    remaining = max(budget - len(cache), 0)
     if remaining:
         res = minimize(f, best_x, method="Nelder-Mead",
                        options={"maxfev": remaining, "xatol": 0.02, "fatol": 1e-3,

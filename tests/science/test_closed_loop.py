@@ -1,0 +1,64 @@
+"""Closed-loop simulation, and the delayed-input ESO against the same gains without it (MATH.md s. 3)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fesdash.science.closed_loop import simulate_trial
+from fesdash.science.controllers import make_controller
+from fesdash.science.references import SineReference, StepReference
+from tests.science._control_helpers import linear_spec, paper_spec
+
+H = 0.01
+
+
+@pytest.mark.parametrize("spec_name", ["paper", "linear"])
+def test_delayed_input_eso_settles_where_the_same_gains_without_it_oscillate(spec_name):
+    spec = paper_spec(input_noise_std=0.0, sensor_noise_std=0.0) if spec_name == "paper" else linear_spec(0.1)
+    ripple = {}
+    for delayed in (True, False):
+        c = make_controller("ladrc", H, {"wc": 4.0, "wo": 20.0, "delayed_input": delayed})
+        run = simulate_trial(c, StepReference(10.0), spec, 30.0, H, ceiling=100.0)
+        last = run.force_n[run.t_s >= 25.0]
+        ripple[delayed] = float(np.ptp(last))
+        if delayed:
+            assert run.metrics.overshoot < 2.0
+            assert run.metrics.settling_time_s < 2.0
+            assert abs(last[-1] - 10.0) < 1e-3
+    assert ripple[True] < 1e-3
+    assert ripple[False] > 0.1      # a sustained oscillation, still there after 25 s
+
+
+def test_trial_record_shape_gate_and_determinism():
+    spec = paper_spec()
+    a = simulate_trial(make_controller("hybrid-adrc", H), StepReference(10.0), spec, 7.0, H, seed=3,
+                       ceiling=60.0)
+    b = simulate_trial(make_controller("hybrid-adrc", H), StepReference(10.0), spec, 7.0, H, seed=3,
+                       ceiling=60.0)
+    c = simulate_trial(make_controller("hybrid-adrc", H), StepReference(10.0), spec, 7.0, H, seed=4,
+                       ceiling=60.0)
+    assert a.t_s.size == 701 and a.t_s[-1] == pytest.approx(7.0)
+    assert a.window_s == (2.0, 7.0)
+    assert np.all(a.stimulation <= 60.0) and np.all(a.stimulation >= 0.0)
+    np.testing.assert_array_equal(a.force_n, b.force_n)
+    assert not np.array_equal(a.force_n, c.force_n)
+    assert np.all(np.isfinite(a.z1)) and a.force_n[0] == 0.0
+    assert a.metrics.to_json()["window_s"] == [2.0, 7.0]
+
+
+def test_hybrid_adrc_tracks_the_paper_participant_under_the_papers_disturbance():
+    spec = paper_spec()                # input noise 13.5 (0.15 x 90), sensor noise 0.05 N
+    step = simulate_trial(make_controller("hybrid-adrc", H), StepReference(10.0), spec, 7.0, H, seed=0)
+    sine = simulate_trial(make_controller("hybrid-adrc", H), SineReference(15.0, 8.0), spec, 16.0, H, seed=0)
+    assert step.stable and sine.stable
+    assert step.metrics.mean <= 0.15 and step.metrics.max <= 0.8
+    assert sine.metrics.mean <= 0.5
+
+
+def test_the_papers_published_values_are_reported_not_hidden():
+    # Our reading of the paper's values (fal ESO, b = 1.5) does not track on the paper participant: this
+    # pins the fact so that the benchmark's statement about it stays true.
+    spec = paper_spec(input_noise_std=0.0, sensor_noise_std=0.0)
+    run = simulate_trial(make_controller("hybrid-adrc-paper", H), StepReference(10.0), spec, 7.0, H)
+    assert run.metrics.mean > 1.0
