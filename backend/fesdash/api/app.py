@@ -1,20 +1,95 @@
-"""The FastAPI application factory: the composition root (DESIGN.md section 1)."""
+"""The FastAPI application factory: the composition root (DESIGN.md section 1).
+
+The lifespan builds the ``AppContext`` (store, recorder, live hub, worker pool) and starts the station's
+control process with the recorder and the hub as its sinks; on any exit it shuts the station down first
+(stimulation to zero). One uvicorn worker only (DESIGN.md section 2).
+"""
 
 from __future__ import annotations
 
+import asyncio
+import os
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
 from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
 
 from fesdash import __version__
-from fesdash.api.routes import health
+from fesdash.api.context import AppContext, StationFactory, limit_numeric_threads
+from fesdash.api.routes import (
+    audit,
+    auth,
+    design,
+    estop,
+    health,
+    live,
+    participants,
+    procedures,
+    runtime,
+    sessions,
+    trials,
+    users,
+)
 from fesdash.config import Settings, load_settings
 
+#: The repository's frontend/ next to backend/ (overridden by FESDASH_FRONTEND_DIR).
+DEFAULT_FRONTEND_DIR = Path(__file__).resolve().parents[3] / "frontend"
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+
+def plotly_js_path() -> Path:
+    import plotly
+
+    return Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+
+
+def default_station_factory(settings: Settings, sinks: list[Any]) -> Any:
+    """The control process of the runtime (engineer C's ``StationClient``), started."""
+    from fesdash.runtime.station import StationClient
+
+    client = StationClient(settings, sinks=sinks)
+    client.start()
+    return client
+
+
+def create_app(settings: Settings | None = None, *, station_factory: StationFactory | None = None,
+               context: AppContext | None = None, start_station: bool = True) -> FastAPI:
     settings = settings or load_settings()
-    app = FastAPI(title="fesdash", version=__version__, docs_url="/docs", openapi_url="/api/openapi.json")
+    limit_numeric_threads()
+    factory = station_factory if station_factory is not None else (
+        default_station_factory if start_station else None)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        ctx = app.state.context
+        ctx.hub.bind(asyncio.get_running_loop())
+        await asyncio.to_thread(ctx.start)
+        try:
+            yield
+        finally:
+            ctx.hub.unbind()
+            await asyncio.to_thread(ctx.stop)
+
+    app = FastAPI(title="fesdash", version=__version__, docs_url="/docs", openapi_url="/api/openapi.json",
+                  lifespan=lifespan,
+                  description="FES force-tracking sessions (DESIGN.md section 5). Authenticate with the "
+                              "session cookie from POST /api/auth/login (plus the X-CSRF-Token header on "
+                              "state-changing requests) or with Authorization: Bearer <token>.")
     app.state.settings = settings
-    app.include_router(health.router, prefix="/api")
+    app.state.context = context or AppContext(settings, station_factory=factory)
+    for module in (health, auth, users, participants, sessions, procedures, estop, trials, design, runtime,
+                   audit):
+        app.include_router(module.router, prefix="/api")
+    app.include_router(live.router, prefix="/api")
+
+    @app.get("/static/plotly.min.js", include_in_schema=False)
+    def plotly_js() -> FileResponse:
+        # Served from the installed plotly package: the dashboard needs no internet (DESIGN.md section 6).
+        return FileResponse(plotly_js_path(), media_type="text/javascript",
+                            headers={"Cache-Control": "public, max-age=86400"})
 
     @app.api_route("/api/{path:path}", methods=["GET", "POST", "PUT", "PATCH", "DELETE"],
                    include_in_schema=False)
@@ -22,4 +97,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # Unknown /api/... paths answer 404 in JSON, never the frontend's HTML.
         return JSONResponse({"detail": f"no such endpoint: {request.method} /api/{path}"}, status_code=404)
 
+    frontend = Path(os.path.expanduser(str(settings.frontend_dir))) if settings.frontend_dir else \
+        DEFAULT_FRONTEND_DIR
+    if frontend.is_dir():
+        app.mount("/", StaticFiles(directory=frontend, html=True), name="frontend")
     return app

@@ -1,4 +1,1 @@
-"""Plotly figures and CSV/JSON exports of trials.
-
-May import ``fesdash.store`` and plotly.
-"""
+"""Plotly figures and CSV/JSON exports of trials."""

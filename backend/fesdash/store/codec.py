@@ -1,7 +1,8 @@
 """The sample-chunk codec: at most 0.5 s of a trial's sample records in one compressed, columnar blob.
 
 Layout (version 1): ``b"FSC1"``, a little-endian uint32 sample count, then zlib of the columns one after
-another (``seq`` int64, the float columns float64, ``flags`` int64), each column contiguous so that
+another (``seq`` int64, the float columns float64 (``ceiling`` is the gate's ceiling on that tick), ``flags``
+int64), each column contiguous so that
 zlib sees runs of similar bytes. Floats are kept exactly (float64), NaN included (z1..z3 are NaN for
 controllers without an observer).
 """
@@ -17,7 +18,7 @@ import numpy as np
 MAGIC = b"FSC1"
 #: The columns of every sample record (DESIGN.md section 5), in CSV order after ``seq``.
 FLOAT_COLUMNS = ("t_s", "reference_n", "force_n", "force_x_n", "force_y_n", "force_z_n", "command",
-                 "stimulation", "z1", "z2", "z3")
+                 "stimulation", "ceiling", "z1", "z2", "z3")
 COLUMNS = ("seq", *FLOAT_COLUMNS, "flags")
 _HEADER = struct.Struct("<4sI")
 

@@ -14,7 +14,8 @@ EDITABLE_FIELDS = ("code", "side", "birth_year", "condition", "notes")
 def create_participant(db: Session, code: str, identity: dict | None = None, **fields: object) -> Participant:
     if get_by_code(db, code) is not None:
         raise DuplicateError(f"code {code!r} is taken")
-    row = Participant(code=code, notes="", **{k: v for k, v in fields.items() if k in EDITABLE_FIELDS})
+    values = {"notes": "", **{k: v for k, v in fields.items() if k in EDITABLE_FIELDS and k != "code"}}
+    row = Participant(code=code, **values)
     if identity:
         row.identity = ParticipantIdentity(**identity)
     db.add(row)

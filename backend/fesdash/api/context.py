@@ -1,0 +1,133 @@
+"""The composition root's state: store, recorder, live hub, station client, worker pool, auth state.
+
+``AppContext.start()`` runs in the app's lifespan: it refuses an unmigrated database, recovers what a dead
+server left (trials ``running`` -> ``interrupted`` with their samples, sessions closed), prints the one-time
+setup link when there is no user, and starts the recorder, the worker pool and the station's control
+process with the recorder and the hub as its sinks. ``stop()`` shuts the station down first (stimulation to
+zero), then drains the recorder.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import sys
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from fesdash.api.auth import tokens
+from fesdash.api.auth.ratelimit import LoginRateLimiter
+from fesdash.api.hub import LiveHub
+from fesdash.config import Settings
+from fesdash.store.engine import check_migrated, make_engine, make_session_factory
+from fesdash.store.recorder import Recorder
+from fesdash.store.repositories import audit
+from fesdash.store.repositories import sessions as sessions_repo
+from fesdash.store.repositories import trials as trials_repo
+from fesdash.store.repositories import users as users_repo
+
+log = logging.getLogger("fesdash.api")
+
+INTERRUPTED_REASON = "the server stopped while the trial was running; samples up to then are kept"
+#: Numeric libraries in the web process (and its workers) keep to one thread each, so that the control
+#: process keeps its core (DESIGN.md section 2).
+SINGLE_THREAD_ENV = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                                             "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")}
+
+#: ``station_factory(settings, sinks) -> station client`` (already started or with ``start()``).
+StationFactory = Callable[[Settings, list[Any]], Any]
+
+
+def limit_numeric_threads() -> None:
+    for name, value in SINGLE_THREAD_ENV.items():
+        os.environ.setdefault(name, value)
+
+
+def _worker_init() -> None:
+    limit_numeric_threads()
+
+
+class AppContext:
+    def __init__(self, settings: Settings, station_factory: StationFactory | None = None,
+                 print_setup_link: Callable[[str], None] | None = None) -> None:
+        self.settings = settings
+        self.engine = make_engine(settings.database_url)
+        self.session_factory = make_session_factory(self.engine)
+        self.hub = LiveHub()
+        self.limiter = LoginRateLimiter(settings.login_max_failures, settings.login_window_s)
+        self.station: Any = None
+        self.station_error: str | None = None
+        self._station_factory = station_factory
+        self._print_setup_link = print_setup_link or (lambda text: print(text, file=sys.stderr, flush=True))
+        self._setup_digest: str | None = None
+        self._pool: ProcessPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
+        self.station_lock = threading.Lock()  # one procedure start at a time (DB row + station command)
+        from fesdash.api.station_events import StationEvents
+
+        self.events = StationEvents(self)
+        self.recorder = Recorder(self.session_factory, after_event=self.events.after_event)
+
+    # -- life cycle -------------------------------------------------------------------------------------
+    def start(self) -> None:
+        check_migrated(self.engine)
+        with self.session_factory() as db:
+            interrupted = trials_repo.mark_interrupted(db, INTERRUPTED_REASON)
+            closed = sessions_repo.close_open_sessions(db)
+            if interrupted:
+                audit.record(db, "trials_interrupted", details={"trial_ids": interrupted})
+            db.commit()
+            needs_setup = users_repo.count_users(db) == 0
+        if interrupted or closed:
+            log.warning("recovered after an unclean stop: %d trial(s) interrupted, %d session(s) closed",
+                        len(interrupted), closed)
+        if needs_setup:
+            secret = tokens.new_secret()
+            self._setup_digest = tokens.digest(secret)
+            s = self.settings
+            self._print_setup_link(f"fesdash: no user exists yet. Create the first administrator at "
+                                   f"http://{s.host}:{s.port}/#/setup?token={secret} (one-time link)")
+        self.recorder.start()
+        if self._station_factory is not None:
+            try:
+                self.station = self._station_factory(self.settings, [self.recorder, self.hub])
+            except Exception as exc:  # the dashboard still serves history; procedures are refused
+                self.station_error = f"the control process could not start: {exc}"
+                log.exception("station failed to start")
+
+    def stop(self) -> None:
+        station, self.station = self.station, None
+        if station is not None:
+            try:
+                station.shutdown()  # stimulation to zero, control process joined
+            except Exception:
+                log.exception("station shutdown failed")
+        self.recorder.stop()
+        with self._pool_lock:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
+        self.engine.dispose()
+
+    # -- first-run setup --------------------------------------------------------------------------------
+    def setup_open(self) -> bool:
+        return self._setup_digest is not None
+
+    def check_setup_token(self, secret: str) -> bool:
+        return self._setup_digest is not None and tokens.same(tokens.digest(secret), self._setup_digest)
+
+    def close_setup(self) -> None:
+        self._setup_digest = None
+
+    # -- worker pool for fits and tuning ----------------------------------------------------------------
+    @property
+    def pool(self) -> ProcessPoolExecutor:
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(self.settings.fit_workers,
+                                                 mp_context=multiprocessing.get_context("spawn"),
+                                                 initializer=_worker_init)
+            return self._pool

@@ -1,0 +1,69 @@
+"""``/api/users``: accounts and roles (administrators only)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Request, status
+
+from fesdash.api.auth.core import client_ip
+from fesdash.api.auth.passwords import hash_password
+from fesdash.api.deps import AdminUser, SessionDep
+from fesdash.api.schemas.auth import UserIn, UserOut, UserPatch
+from fesdash.store.models import User
+from fesdash.store.repositories import audit
+from fesdash.store.repositories import users as users_repo
+
+router = APIRouter(prefix="/users", tags=["users"])
+
+
+@router.get("", response_model=list[UserOut])
+def list_users(admin: AdminUser, db: SessionDep) -> list[User]:
+    return users_repo.list_users(db)
+
+
+@router.post("", response_model=UserOut, status_code=201, responses={409: {"description": "name taken"}})
+def create_user(body: UserIn, admin: AdminUser, request: Request, db: SessionDep) -> User:
+    try:
+        user = users_repo.create_user(db, body.username, hash_password(body.password), body.role)
+    except users_repo.DuplicateError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"username: {exc}") from None
+    audit.record(db, "user_created", user=admin, target=f"user:{user.id}",
+                 details={"username": user.username, "role": user.role}, ip=client_ip(request))
+    db.commit()
+    return user
+
+
+@router.get("/{user_id}", response_model=UserOut, responses={404: {"description": "no such user"}})
+def get_user(user_id: int, admin: AdminUser, db: SessionDep) -> User:
+    user = users_repo.get_user(db, user_id)
+    if user is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no user {user_id}")
+    return user
+
+
+@router.patch("/{user_id}", response_model=UserOut,
+              responses={404: {"description": "no such user"}, 409: {"description": "last administrator"}})
+def update_user(user_id: int, body: UserPatch, admin: AdminUser, request: Request, db: SessionDep) -> User:
+    """Change a role, (de)activate an account or set a new password; ending the last active administrator
+    is refused. Deactivating or a new password ends the user's log-in sessions."""
+    user = get_user(user_id, admin, db)
+    demoted = (body.role is not None and body.role != "admin") or body.is_active is False
+    if user.role == "admin" and user.is_active and demoted and users_repo.count_active_admins(db) <= 1:
+        raise HTTPException(status.HTTP_409_CONFLICT, "role: the last active administrator cannot be "
+                            "demoted or deactivated; make another administrator first")
+    changes = {}
+    if body.role is not None and body.role != user.role:
+        changes["role"] = [user.role, body.role]
+        user.role = body.role
+    if body.is_active is not None and body.is_active != user.is_active:
+        changes["is_active"] = [user.is_active, body.is_active]
+        user.is_active = body.is_active
+    if body.password is not None:
+        user.password_hash = hash_password(body.password)
+        changes["password"] = "changed"
+    if body.password is not None or body.is_active is False:
+        users_repo.delete_user_sessions(db, user.id)
+    if changes:
+        audit.record(db, "user_changed", user=admin, target=f"user:{user.id}", details=changes,
+                     ip=client_ip(request))
+    db.commit()
+    return user

@@ -1,0 +1,1 @@
+"""Request and response bodies of the REST API (DESIGN.md section 5), one module per resource."""

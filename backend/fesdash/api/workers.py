@@ -1,0 +1,60 @@
+"""What runs in the web process's worker pool (never in the control process, DESIGN.md section 2):
+identification fits, tuning and offline simulations. Top-level functions of plain arguments, so that they
+pickle into a spawned worker; they return plain JSON-able dicts."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def fit_identification(mode: str, u: list[float] | np.ndarray, force_n: list[float] | np.ndarray,
+                       period_s: float, previous_model: dict | None = None) -> dict[str, Any]:
+    """Fit the Hammerstein model (``full``) or re-fit the IRC only (``irc``, keeping the previous LAD and
+    tau); returns ``{"model": model JSON, "identification": the session-sim identification object}``."""
+    from fesdash.science.identification import identify, identify_irc
+    from fesdash.science.model import HammersteinModel
+
+    u_arr = np.asarray(u, dtype=float)
+    f_arr = np.asarray(force_n, dtype=float)
+    if mode == "irc":
+        if previous_model is None:
+            raise ValueError("the quick (irc) identification needs a previous model of this participant")
+        prev = HammersteinModel.from_json(previous_model)
+        result = identify_irc(u_arr, f_arr, period_s, prev.lad, prev.tau_s)
+    else:
+        result = identify(u_arr, f_arr, period_s)
+    return {"model": result.model.to_json(), "identification": result.to_json()}
+
+
+def tune_parameters(controller: str, model: dict, period_s: float) -> dict[str, Any]:
+    """The station's design procedure for ``controller`` on ``model`` (B's ``design_controller``)."""
+    from fesdash.science.controllers import design_controller
+    from fesdash.science.model import HammersteinModel
+
+    return dict(design_controller(controller, HammersteinModel.from_json(model), period_s).parameters)
+
+
+def simulate(model: dict, controller: str, parameters: dict | None, reference: dict, duration_s: float,
+             period_s: float, seed: int, design: bool = True) -> dict[str, Any]:
+    """The tuning preview: the identified model run as a noiseless virtual participant under the chosen
+    controller and reference (B's ``simulate_trial``)."""
+    from fesdash.science.closed_loop import simulate_trial
+    from fesdash.science.controllers import design_controller, make_controller
+    from fesdash.science.model import HammersteinModel
+    from fesdash.science.participant import ParticipantSpec
+    from fesdash.science.references import reference_from_json
+
+    hm = HammersteinModel.from_json(model)
+    ref = reference_from_json(reference)
+    base = dict(design_controller(controller, hm, period_s).parameters) if design else {}
+    ctl = make_controller(controller, period_s, {**base, **(parameters or {})})
+    spec = ParticipantSpec.from_json({**model, "tolerated_max": hm.irc.t_max})
+    run = simulate_trial(ctl, ref, spec, duration_s, period_s, seed)
+    return {"controller": {"name": controller, "parameters": dict(ctl.parameters)},
+            "reference": ref.to_json(),
+            "duration_s": duration_s, "period_s": period_s, "metrics": run.metrics.to_json(),
+            "t_s": run.t_s.tolist(), "reference_n": run.reference_n.tolist(), "force_n": run.force_n.tolist(),
+            "command": run.command.tolist(), "stimulation": run.stimulation.tolist(),
+            "z1": np.nan_to_num(run.z1, nan=0.0).tolist()}

@@ -1,0 +1,77 @@
+"""Fixtures for the API tests: an app on a fresh migrated SQLite database, clients logged in by cookie
+(with the CSRF header) or by bearer token."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from fastapi.testclient import TestClient
+
+from fesdash.api.app import create_app
+from fesdash.api.auth.passwords import hash_password
+from fesdash.config import load_settings
+from fesdash.store import migrate
+from fesdash.store.repositories import users as users_repo
+
+PASSWORD = "correct-horse-battery"
+
+
+class Api:
+    """The app, its context, the printed setup link, and helpers to make users and clients."""
+
+    def __init__(self, app, client: TestClient, printed: list[str]) -> None:
+        self.app = app
+        self.ctx = app.state.context
+        self.client = client
+        self.printed = printed
+
+    def make_user(self, username: str, role: str = "clinician", password: str = PASSWORD) -> int:
+        with self.ctx.session_factory() as db:
+            user = users_repo.create_user(db, username, hash_password(password), role)
+            db.commit()
+            return user.id
+
+    def login(self, username: str, password: str = PASSWORD) -> TestClient:
+        """A new client with its own cookie jar, logged in, sending the CSRF header."""
+        c = TestClient(self.app)
+        r = c.post("/api/auth/login", json={"username": username, "password": password})
+        assert r.status_code == 200, r.text
+        c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+        return c
+
+    def bearer(self, username: str) -> TestClient:
+        c = self.login(username)
+        token = c.post("/api/auth/tokens", json={"name": "script"}).json()["token"]
+        b = TestClient(self.app)
+        b.headers["Authorization"] = f"Bearer {token}"
+        return b
+
+
+def make_api(tmp_path, monkeypatch, station_factory=None, **settings) -> Iterator[Api]:
+    url = f"sqlite:///{tmp_path / 'api.sqlite3'}"
+    migrate.upgrade(url)
+    s = load_settings(database_url=url, virtual_speed=0, **settings)
+    app = create_app(s, station_factory=station_factory, start_station=station_factory is not None)
+    printed: list[str] = []
+    app.state.context._print_setup_link = printed.append
+    with TestClient(app) as client:
+        yield Api(app, client, printed)
+
+
+@pytest.fixture()
+def api(tmp_path, monkeypatch) -> Iterator[Api]:
+    """An app without a station (auth, users, participants, trials from the store)."""
+    yield from make_api(tmp_path, monkeypatch)
+
+
+@pytest.fixture()
+def admin(api) -> TestClient:
+    api.make_user("admin", "admin")
+    return api.login("admin")
+
+
+@pytest.fixture()
+def clinician(api) -> TestClient:
+    api.make_user("clin", "clinician")
+    return api.login("clin")
