@@ -1,0 +1,62 @@
+"""``python -m fesdash.devices.emulators``: emulated RehaStim2 (or line stimulator) and line force sensor on
+pseudo-terminals, coupled through a virtual participant, in real time. It prints the ``--stimulator`` and
+``--sensor`` arguments for ``fesdash serve`` and runs until interrupted."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from fesdash.devices.clock import MonotonicClock
+from fesdash.devices.emulators.coupling import DEFAULT_FULL_SCALE_NC
+from fesdash.devices.emulators.station import STIMULATOR_KINDS, EmulatedDevices
+from fesdash.devices.participants import load_participant
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m fesdash.devices.emulators", description=__doc__)
+    parser.add_argument("--stimulator", choices=STIMULATOR_KINDS, default="sciencemode2",
+                        help="which stimulator to emulate (default sciencemode2, a RehaStim2)")
+    parser.add_argument("--participant", default="paper", help="a preset name or a participant JSON file")
+    parser.add_argument("--seed", type=int, default=None, help="noise seed (default: the file's)")
+    parser.add_argument("--sample-period", type=float, default=0.01, help="sensor sample period in s")
+    parser.add_argument("--full-scale-nc", type=float, default=DEFAULT_FULL_SCALE_NC,
+                        help="RehaStim2 charge per pulse (us x mA) that is intensity 100 for the participant")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        spec = load_participant(args.participant)
+    except (ValueError, OSError) as exc:
+        print(f"--participant: {exc}", file=sys.stderr)
+        return 2
+    clock = MonotonicClock()
+    devices = EmulatedDevices(spec, clock, stimulator=args.stimulator, sample_period_s=args.sample_period,
+                              seed=args.seed, full_scale_nc=args.full_scale_nc)
+    print(f"stimulator ({args.stimulator}): {devices.stimulator_pty.path}")
+    print(f"force sensor (line): {devices.sensor_pty.path}")
+    print(f"run: fesdash serve --stimulator {devices.stimulator_spec} --sensor {devices.sensor_spec}",
+          flush=True)
+    start = clock.now()
+    seen_events = 0
+    try:
+        while args.duration is None or clock.now() - start < args.duration:
+            devices.service()
+            log = getattr(devices.stimulator, "log", None)
+            if log is not None and len(log.events) != seen_events:
+                for event in log.events[seen_events:]:
+                    print(f"[{clock.now() - start:9.3f} s] stimulator: {event}", flush=True)
+                seen_events = len(log.events)
+            devices.wait(0.001)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        devices.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""The ASCII line format shared by the line-protocol stimulator and force sensor (``docs/hardware.md``).
+
+A line is printable ASCII ending in ``\\n`` (a ``\\r`` before it is ignored), at most ``MAX_LINE`` characters,
+fields separated by single spaces, numbers in decimal with ``.`` as the decimal point. The first field is
+one letter saying what the line is. ``#`` starts a comment line, which is ignored.
+"""
+
+from __future__ import annotations
+
+import math
+
+MAX_LINE = 120
+DEFAULT_BAUDRATE = 115200
+
+
+class LineError(ValueError):
+    """A line the protocol does not allow; the message quotes it."""
+
+
+class LineSplitter:
+    """Bytes to lines. The bytes before the first newline are dropped (we may have started listening in
+    the middle of a line); an over-long line or a non-ASCII byte is reported as a :class:`LineError`."""
+
+    def __init__(self, skip_first_partial: bool = True) -> None:
+        self._buffer = bytearray()
+        self._synced = not skip_first_partial
+
+    def feed(self, chunk: bytes) -> list[str | LineError]:
+        self._buffer.extend(chunk)
+        out: list[str | LineError] = []
+        while True:
+            end = self._buffer.find(b"\n")
+            if end < 0:
+                if len(self._buffer) > MAX_LINE:
+                    if self._synced:
+                        out.append(LineError(f"a line longer than {MAX_LINE} characters: "
+                                             f"{bytes(self._buffer[:40])!r}..."))
+                    self._buffer.clear()
+                    self._synced = False
+                return out
+            raw = bytes(self._buffer[:end])
+            del self._buffer[:end + 1]
+            if not self._synced:
+                self._synced = True
+                continue
+            if raw.endswith(b"\r"):
+                raw = raw[:-1]
+            if len(raw) > MAX_LINE:
+                out.append(LineError(f"a line longer than {MAX_LINE} characters: {raw[:40]!r}..."))
+                continue
+            if any(b < 0x20 or b > 0x7E for b in raw):
+                out.append(LineError(f"non-printable bytes in a line: {raw[:40]!r}"))
+                continue
+            text = raw.decode("ascii")
+            if text and not text.startswith("#"):
+                out.append(text)
+
+
+def number(text: str, what: str, line: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise LineError(f"{what} is not a number in {line!r}") from None
+    if not math.isfinite(value):
+        raise LineError(f"{what} is not finite in {line!r}")
+    return value
+
+
+def integer(text: str, what: str, line: str) -> int:
+    if not text.isdigit():
+        raise LineError(f"{what} is not a non-negative integer in {line!r}")
+    return int(text)
+
+
+def key_values(fields: list[str], line: str) -> dict[str, str]:
+    """``key=value`` fields of an ``I`` line."""
+    out = {}
+    for item in fields:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise LineError(f"expected key=value, found {item!r} in {line!r}")
+        out[key] = value
+    return out
+
+
+def fmt(value: float) -> str:
+    """A number as the protocol writes it: plain decimal, no exponent, trailing zeros trimmed."""
+    text = f"{value:.4f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
