@@ -2,8 +2,73 @@
 // for a given stimulation sequence (MATH.md section 1). The station's own numerics live in science/;
 // this is what the screens draw "model vs data" with.
 
-// IRC force at stimulation u: polynomial inside [t_min, t_max], 0 below t_min, f_max above t_max;
-// sigmoid as DESIGN.md section 5 defines it.
+const horner = (c, u) => {
+  let f = 0;
+  for (let i = c.length - 1; i >= 0; i -= 1) f = f * u + c[i];
+  return f;
+};
+
+// The sign changes of f on [a, b], each refined by bisection.
+function roots(f, a, b, step) {
+  const out = [];
+  let x0 = a;
+  let f0 = f(a);
+  for (let x1 = a + step; x0 < b; x1 = Math.min(b, x1 + step)) {
+    const f1 = f(x1);
+    if (f0 === 0) out.push(x0);
+    else if (f0 * f1 < 0) {
+      let lo = x0;
+      let hi = x1;
+      for (let i = 0; i < 60; i += 1) {
+        const mid = 0.5 * (lo + hi);
+        if (f(lo) * f(mid) <= 0) hi = mid; else lo = mid;
+      }
+      out.push(0.5 * (lo + hi));
+    }
+    x0 = x1;
+    f0 = f1;
+    if (x1 >= b) break;
+  }
+  return out;
+}
+
+const LIMITS = new WeakMap();
+const SCAN_MAX = 1000; // stimulation units: above any device's range
+
+// t_min, t_max and f_max of a polynomial IRC as MATH.md section 1 (and science/irc.py) derive them:
+// t_max is the highest critical point (or u_max) on (0, u_max], f_max = p(t_max), t_min the last zero of
+// p before t_max (0 if none). The identification report carries them; a model JSON may not.
+export function ircLimits(irc) {
+  if (irc.kind === "sigmoid") {
+    const s = (x) => 1 / (1 + Math.exp(-irc.slope * (x - irc.u50)));
+    // where f reaches 0.99 f_max
+    const target = 0.99 * (1 - s(irc.t_min)) + s(irc.t_min);
+    const tMax = irc.u50 - Math.log(1 / target - 1) / irc.slope;
+    return { t_min: irc.t_min, t_max: tMax, f_max: irc.f_max };
+  }
+  if (irc.t_min != null && irc.t_max != null && irc.f_max != null) {
+    return { t_min: irc.t_min, t_max: irc.t_max, f_max: irc.f_max };
+  }
+  if (LIMITS.has(irc)) return LIMITS.get(irc);
+  const c = irc.coefficients;
+  const dc = c.slice(1).map((x, k) => (k + 1) * x);
+  const top = irc.u_max ?? SCAN_MAX;
+  const candidates = roots((u) => horner(dc, u), 0, top, 0.05).filter((u) => u > 0);
+  if (irc.u_max != null) candidates.push(irc.u_max);
+  let tMax = top;
+  let fMax = -Infinity;
+  for (const u of candidates) {
+    const f = horner(c, u);
+    if (f > fMax) { fMax = f; tMax = u; }
+  }
+  const zeros = roots((u) => horner(c, u), 0, tMax, 0.05).filter((u) => u < tMax);
+  const limits = { t_min: zeros.length ? zeros[zeros.length - 1] : 0, t_max: tMax, f_max: fMax };
+  LIMITS.set(irc, limits);
+  return limits;
+}
+
+// IRC force at stimulation u (paper eq. 5): 0 below t_min, f_max from t_max on, the polynomial between;
+// the sigmoid as DESIGN.md section 5 defines it.
 export function ircForce(irc, u) {
   if (!irc) return NaN;
   if (irc.kind === "sigmoid") {
@@ -11,14 +76,10 @@ export function ircForce(irc, u) {
     const s = (x) => 1 / (1 + Math.exp(-irc.slope * (x - irc.u50)));
     return irc.f_max * (s(u) - s(irc.t_min)) / (1 - s(irc.t_min));
   }
-  const c = irc.coefficients || [];
-  const tMin = irc.t_min ?? -Infinity;
-  const tMax = irc.t_max ?? Infinity;
-  if (u <= tMin) return 0;
-  const x = Math.min(u, tMax);
-  let f = 0;
-  for (let i = c.length - 1; i >= 0; i -= 1) f = f * x + c[i];
-  return Math.max(0, f);
+  const { t_min: tMin, t_max: tMax, f_max: fMax } = ircLimits(irc);
+  if (u < tMin || u <= 0) return 0;
+  if (u >= tMax) return fMax;
+  return horner(irc.coefficients, u);
 }
 
 export function ircCurve(irc, uMax, n = 200) {
@@ -58,8 +119,9 @@ export function modelForce(model, u, periodS, substeps = 10) {
   return out;
 }
 
-// The LAD's static gain b0 / a0 scales the IRC's force; f_max as the identification reports it.
+// f_max of a model: the IRC's f_max times the LAD's static gain b0 / a0 (science/model.py f_max_n).
 export function modelFmax(model) {
-  const irc = model && model.irc;
-  return irc ? irc.f_max ?? null : null;
+  if (!model || !model.irc) return null;
+  const gain = model.lad ? model.lad.b0 / model.lad.a0 : 1;
+  return ircLimits(model.irc).f_max * gain;
 }

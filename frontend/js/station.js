@@ -36,7 +36,7 @@ export function normaliseStatus(raw) {
     state,
     intensity: s.intensity ?? s.stimulation ?? null,
     unit: s.unit || (s.limits && s.limits.unit) || "",
-    fault_reason: s.fault_reason || s.reason || null,
+    fault_reason: s.fault_reason || s.reason || s.error || null,
     // The open session's devices; with none open, what the station is configured with.
     virtual: s.is_virtual ?? s.virtual ?? (s.devices === "virtual" ? true : s.devices === "serial" ? false
       : undefined),
@@ -90,7 +90,11 @@ async function poll() {
     applyStatus(await api.get("/runtime", { quiet401: true }));
   } catch (err) {
     if (err.status === 401) {
-      applyStatus({ state: "unknown", note: "Station state hidden until you log in (E-stop still works)" });
+      // Logged out, the station's state is not shown, except an E-stop this page has latched: that
+      // stays on screen until someone logs in and sees the real state.
+      if (current.state !== "estop") {
+        applyStatus({ state: "unknown", note: "Station state shown after log-in (the E-stop works anyway)" });
+      }
     } else {
       applyStatus({ state: "unknown", note: `Station not answering: ${err.detail || err.message}` });
     }

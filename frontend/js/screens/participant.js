@@ -2,7 +2,7 @@
 // trials' statistics, and how their identified model (IRC, f_max, tau) changed over sessions, as plots.
 
 import { api, query } from "../api.js";
-import { ircCurve } from "../model.js";
+import { ircCurve, ircLimits, modelFmax } from "../model.js";
 import { CONFIG, COLOURS, baseLayout, plotly } from "../plots.js";
 import { downloadText, field, fmt, fmtTime, h, message, table, withButton } from "../dom.js";
 import { participantForm } from "./participants.js";
@@ -60,10 +60,12 @@ export function describeTrial(t) {
 function modelPlots(models, irBox, histBox) {
   if (!models.length) {
     irBox.replaceChildren(h("p", { class: "empty" }, "No identified model yet."));
+    irBox.classList.remove("plot");
+    histBox.hidden = true;
     return;
   }
   const P = plotly();
-  const uMax = Math.max(...models.map((m) => (m.model.irc && (m.model.irc.t_max || 100)) * 1.1 || 100));
+  const uMax = Math.max(...models.map((m) => ircLimits(m.model.irc).t_max * 1.1 || 100));
   const curves = models.map((m) => {
     const c = ircCurve(m.model.irc, uMax);
     return { name: `v${m.version} (${fmtTime(m.created_at)})`, x: c.u, y: c.f, mode: "lines" };
@@ -74,7 +76,7 @@ function modelPlots(models, irBox, histBox) {
   }), CONFIG);
   const v = models.map((m) => m.version);
   P.newPlot(histBox, [
-    { name: "f_max (N)", x: v, y: models.map((m) => m.model.irc && m.model.irc.f_max), mode: "lines+markers",
+    { name: "f_max (N)", x: v, y: models.map((m) => modelFmax(m.model)), mode: "lines+markers",
       line: { color: COLOURS.force }, marker: { symbol: "circle", size: 9 } },
     { name: "tau (s)", x: v, y: models.map((m) => m.model.tau), mode: "lines+markers", yaxis: "y2",
       line: { color: COLOURS.stimulation, dash: "dash" }, marker: { symbol: "square", size: 9 } },

@@ -2,7 +2,7 @@
 // recruitment curve over the measured steady points, and the model's force over the measured force.
 
 import { api } from "../api.js";
-import { ircCurve, modelForce } from "../model.js";
+import { ircCurve, modelFmax, modelForce } from "../model.js";
 import { CONFIG, COLOURS, baseLayout, finiteMax, plotly } from "../plots.js";
 import { fetchSamples, steadyPoints } from "../samples.js";
 import { field, fmt, h, message, table, withButton } from "../dom.js";
@@ -111,7 +111,7 @@ export function create({ sessionId, reload }) {
     state(s) {
       if (s.toleratedMax == null) return { status: "locked", note: "run the max-voltage test first" };
       if (s.active && s.active.kind === "identification") return { status: "running", note: "stimulating" };
-      if (s.model) return { status: "done", note: `f_max ${fmt(s.model.irc && s.model.irc.f_max)} N` };
+      if (s.model) return { status: "done", note: `f_max ${fmt(modelFmax(s.model))} N` };
       return { status: "available", note: "identify the model" };
     },
     update(s) {

@@ -5,6 +5,7 @@
 // the step is valid.
 
 import { api, query } from "../api.js";
+import { modelFmax } from "../model.js";
 import { LiveStream } from "../live.js";
 import { h, message, withButton } from "../dom.js";
 import { onStatus, stationStatus } from "../station.js";
@@ -143,7 +144,7 @@ export async function render(main, params, ctx) {
     title.textContent = `Session #${sessionId} (${virtual ? "virtual participant" : "REAL devices"}` +
       `${state.closed ? ", closed" : ""})`;
     closeButton.disabled = state.closed || Boolean(active);
-    const fMax = model && model.irc ? model.irc.f_max * 1.2 : 30;
+    const fMax = model ? modelFmax(model) * 1.2 : 30;
     const stimMax = toleratedMax ? toleratedMax * 1.1 : 100;
     panel.setActive(active, { forceMax: fMax, stimMax });
     updateAll();

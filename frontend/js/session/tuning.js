@@ -3,6 +3,7 @@
 // settings is enabled only after its preview.
 
 import { api } from "../api.js";
+import { modelFmax } from "../model.js";
 import { CONFIG, finiteMax, plotly, trialLayout, trialTraces } from "../plots.js";
 import { toRecords } from "../samples.js";
 import { field, fmt, h, message, withButton } from "../dom.js";
@@ -83,7 +84,7 @@ export function create({ sessionId, onChange }) {
     // The preview runs on this session's identified model, the one the station designs the controller for.
     const result = await api.post("/simulate", { ...s, session_id: sessionId });
     const samples = toRecords(result.samples || result.run || result.trial || result);
-    const fMax = (model.irc && model.irc.f_max) || finiteMax(samples.map((x) => x.force_n), 30);
+    const fMax = modelFmax(model) || finiteMax(samples.map((x) => x.force_n), 30);
     plotly().react(plotEl, trialTraces(samples), trialLayout({
       forceMax: Math.max(fMax, s.reference.amplitude) * 1.15,
       stimMax: finiteMax(samples.map((x) => x.stimulation), 1) * 1.1,
@@ -115,7 +116,7 @@ export function create({ sessionId, onChange }) {
     },
     update(s) {
       model = s.model;
-      const fMax = s.model && s.model.irc ? s.model.irc.f_max : null;
+      const fMax = modelFmax(s.model);
       const a = Number(amplitude.value);
       const reason = !s.model ? "Identify the model first: the preview runs on it."
         : !(a > 0) ? "Enter an amplitude above 0 N."
