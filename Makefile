@@ -14,6 +14,7 @@ venv: $(BIN)/python
 ## make run: install the package, migrate the database, start the dashboard on the defaults
 run: venv
 	$(BIN)/pip install --quiet -e .
+	$(BIN)/fesdash db upgrade
 	$(BIN)/fesdash serve
 
 ## make test: install the dev extra and run the whole test suite

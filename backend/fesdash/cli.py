@@ -18,8 +18,11 @@ from fesdash import __version__
 COMMAND_MODULES = (
     "fesdash.tools.serve",
     "fesdash.tools.bench",
+    "fesdash.tools.simulate",
+    "fesdash.tools.session_sim",
     "fesdash.tools.user",
     "fesdash.tools.db",
+    "fesdash.tools.estop",
 )
 
 

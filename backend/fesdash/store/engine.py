@@ -51,3 +51,21 @@ def check_migrated(engine: Engine) -> None:
         state = "has no schema" if current is None and not inspect(engine).get_table_names() else \
             f"is at revision {current}, not {head}"
         raise StoreNotMigrated(f"the database {where} {state}; run `fesdash db upgrade` first")
+
+
+def prepare_database(database_url: str) -> str | None:
+    """At ``fesdash serve``: a brand-new, empty database is created at the newest schema (first start, also
+    in the container); a database with tables that is not at the newest migration is refused (it is never
+    altered behind the operator's back: ``fesdash db upgrade`` does that, after a backup). Returns a note
+    to print when it created the schema."""
+    from fesdash.store import migrate
+
+    engine = make_engine(database_url)
+    try:
+        if not inspect(engine).get_table_names():
+            migrate.upgrade(database_url)
+            return f"created the database schema (revision {migrate.head_revision()})"
+        check_migrated(engine)
+        return None
+    finally:
+        engine.dispose()

@@ -16,6 +16,7 @@ from fesdash.config import SettingsError, load_settings
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("db", help="migrate or back up the database",
                               description="Database maintenance (FESDASH_DATABASE_URL / FESDASH_DATA_DIR).")
+    p.set_defaults(func=lambda args: p.print_help() or 2)
     sub = p.add_subparsers(dest="db_command", metavar="ACTION", required=True)
     up = sub.add_parser("upgrade", help="apply every migration (before the first start, after updates)")
     up.set_defaults(func=run_upgrade)

@@ -31,6 +31,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"fesdash serve: {exc}", file=sys.stderr)
         return 2
 
+    from fesdash.api.context import limit_numeric_threads
+
+    limit_numeric_threads()  # before numpy loads: the control process keeps its core (DESIGN.md s. 2)
+    from fesdash.store.engine import StoreNotMigrated, prepare_database
+
+    try:
+        note = prepare_database(settings.database_url)
+    except StoreNotMigrated as exc:
+        print(f"fesdash serve: {exc}", file=sys.stderr)
+        return 2
+    if note:
+        print(f"fesdash serve: {note}", file=sys.stderr)
+
     import uvicorn
 
     from fesdash.api.app import create_app

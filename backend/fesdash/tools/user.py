@@ -15,6 +15,7 @@ MIN_PASSWORD_LENGTH = 8
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("user", help="manage accounts", description="Manage dashboard accounts.")
+    p.set_defaults(func=lambda args: p.print_help() or 2)
     sub = p.add_subparsers(dest="user_command", metavar="ACTION", required=True)
     c = sub.add_parser("create", help="create an account")
     c.add_argument("name", help="user name")
