@@ -155,3 +155,46 @@ def mean_abs_error(controller: Any, reference: Any, participant: ParticipantSpec
     start, end = run.window_s
     inside = (run.t_s >= start - 1e-9) & (run.t_s <= end + 1e-9)
     return float(np.mean(np.abs(run.reference_n[inside] - run.force_n[inside])))
+
+
+@dataclass(frozen=True)
+class StaircaseResult:
+    """The max-voltage test on a simulated participant: the levels tried, the force each one gave (mean of
+    its last 0.3 s, a static point of the IRC), and the largest level accepted."""
+
+    tolerated_max: float
+    levels: tuple[float, ...]
+    forces_n: tuple[float, ...]
+    stopped: bool
+
+
+def max_voltage_staircase(participant: ParticipantSpec, period_s: float, seed: int | None = None, *,
+                          start: float = 10.0, step: float = 5.0, hold_s: float = 1.0,
+                          device_max: float = 100.0) -> StaircaseResult:
+    """The max-voltage test (paper sec. 2.2.2; DESIGN.md section 3): a staircase from ``start`` by ``step``,
+    each level held ``hold_s``, until the participant asks to stop (the intensity passed what they
+    tolerate) or the device's maximum; the tolerated maximum is the last level held without a stop.
+    Stimulation is off the moment they ask."""
+    sim = SimulatedParticipant(participant, period_s, seed=seed)
+    n_hold = max(int(round(hold_s / period_s)), 1)
+    n_tail = max(int(round(0.3 / period_s)), 1)
+    levels, forces = [], []
+    tolerated = 0.0
+    level = start
+    stopped = False
+    while level <= device_max + 1e-9 and not stopped:
+        tail = []
+        for k in range(n_hold):
+            reading = sim.step(level)
+            if reading.wants_to_stop:
+                stopped = True
+                break
+            if k >= n_hold - n_tail:
+                tail.append(reading.force_n)
+        if stopped:
+            break
+        levels.append(level)
+        forces.append(float(np.mean(tail)))
+        tolerated = level
+        level += step
+    return StaircaseResult(tolerated, tuple(levels), tuple(forces), stopped)

@@ -315,3 +315,15 @@ def steady_state_window(reference: Reference, duration_s: float) -> tuple[float,
     if isinstance(reference, StepReference | RampReference):
         start += reference.start_s
     return (min(start, duration_s), float(duration_s))
+
+
+#: The paper's experiment protocol (sec. 3.3, MATH.md section 4): steps of 10, 15, 20 N lasting 7 s and
+#: sines of 10, 15, 20 N / 8 s lasting two periods, each with its steady-state window.
+PAPER_PROTOCOL: tuple[tuple[dict[str, Any], float], ...] = (
+    ({"kind": "step", "amplitude": 10}, 7.0),
+    ({"kind": "step", "amplitude": 15}, 7.0),
+    ({"kind": "step", "amplitude": 20}, 7.0),
+    ({"kind": "sine", "amplitude": 10, "period_s": 8}, 16.0),
+    ({"kind": "sine", "amplitude": 15, "period_s": 8}, 16.0),
+    ({"kind": "sine", "amplitude": 20, "period_s": 8}, 16.0),
+)

@@ -1,0 +1,137 @@
+"""``fesdash session-sim``: a whole clinical session on a virtual participant at full speed (DESIGN.md s. 5).
+
+1. The max-voltage test: a staircase on the simulated participant up to where they ask to stop
+   (``science.closed_loop.max_voltage_staircase``); its last accepted level is the ceiling from then on.
+2. The identification experiment (A's ``identification_experiment``) played on the participant, and A's
+   ``identify()`` on what the sensor measured.
+3. The controllers designed from the *identified* model by the station's procedure
+   (``science.tuning.design_parameters``), never with knowledge of the truth.
+4. The paper's protocol (``science.references.PAPER_PROTOCOL``) with each controller; a reference above
+   the identified ``f_max`` with margin is left out and listed as skipped.
+
+Each trial starts from a rested participant (fatigue, if the file has it, acts within the trial). Seeds:
+the participant's (``--seed`` overrides the file's) is the staircase's; the identification uses seed + 1,
+trial i seed + 100 + i, so every trial sees its own noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fesdash.science.closed_loop import TrialRun, max_voltage_staircase, simulate_trial
+from fesdash.science.controllers import make_controller
+from fesdash.science.participant import ParticipantSpec, SimulatedParticipant
+from fesdash.science.references import PAPER_PROTOCOL, reference_from_json
+from fesdash.science.tuning import design_parameters
+
+PERIOD_S = 0.01
+#: A reference is run only if its peak is at most this fraction of the identified f_max (the station
+#: refuses one above f_max "with margin", DESIGN.md section 3).
+F_MAX_MARGIN = 0.9
+SESSION_CONTROLLERS = ("hybrid-adrc", "pid")
+
+
+@dataclass
+class SessionOutcome:
+    """``report`` is the JSON of ``--json``; ``runs`` the trial records behind it (for benchmarks)."""
+
+    report: dict[str, Any]
+    runs: list[TrialRun] = field(default_factory=list)
+    model: Any = None
+
+
+def identify_on(spec: ParticipantSpec, tolerated_max: float, period_s: float, seed: int):
+    """Play the identification experiment on the participant and identify from the measured force."""
+    from fesdash.science.identification import identification_experiment, identify
+
+    u = np.asarray(identification_experiment(tolerated_max, period_s), dtype=float)
+    sim = SimulatedParticipant(spec, period_s, seed=seed)
+    force = np.fromiter((sim.step(float(x)).force_n for x in u), dtype=float, count=u.size)
+    return identify(u, force, period_s)
+
+
+def run_session(spec: ParticipantSpec, seed: int, *, participant_json: dict | None = None,
+                controllers: tuple[str, ...] = SESSION_CONTROLLERS, period_s: float = PERIOD_S,
+                protocol=PAPER_PROTOCOL, parameters: dict[str, dict] | None = None) -> SessionOutcome:
+    """The whole session; ``parameters`` (name -> parameters) skips the design for those controllers."""
+    spec = spec.replace(seed=seed)
+    staircase = max_voltage_staircase(spec, period_s, seed)
+    ceiling = staircase.tolerated_max
+    if ceiling <= 0:
+        raise ValueError("max_voltage_test: the participant tolerated no level of the staircase")
+    ident = identify_on(spec, ceiling, period_s, seed + 1)
+    model = ident.model
+    designed = {name: (parameters or {}).get(name) or design_parameters(name, model, period_s,
+                                                                          tolerated_max=ceiling)
+                for name in controllers}
+    trials, skipped, runs = [], [], []
+    for i, (ref_json, duration) in enumerate(protocol):
+        reference = reference_from_json(ref_json)
+        for name in controllers:
+            if reference.peak_n > F_MAX_MARGIN * model.f_max_n:
+                skipped.append({"controller": name, "reference": ref_json,
+                                "reason": f"{reference.peak_n:g} N is above {F_MAX_MARGIN:g} x the "
+                                          f"identified f_max of {model.f_max_n:.2f} N"})
+                continue
+            controller = make_controller(name, period_s, designed[name])
+            run = simulate_trial(controller, reference, spec, duration, period_s, seed + 100 + i,
+                                 ceiling=ceiling, model=model)
+            runs.append(run)
+            trials.append({"controller": name, "parameters": designed[name], "reference": ref_json,
+                           "duration_s": duration, "metrics": run.metrics.to_json()})
+    loaded = dict(participant_json) if participant_json is not None else spec.to_json()
+    loaded["seed"] = seed
+    report = {"participant": loaded, "max_voltage_test": {"tolerated_max": ceiling},
+              "identification": ident.to_json(), "trials": trials, "skipped": skipped}
+    return SessionOutcome(report, runs, model)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("session-sim", help="run a whole session on a virtual participant",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("--participant", required=True, help="preset name or FILE.json")
+    p.add_argument("--protocol", default="paper", choices=["paper"], help="the trial protocol (paper)")
+    p.add_argument("--seed", type=int, default=None, help="overrides the participant file's seed")
+    p.add_argument("--json", action="store_true", help="print one JSON object (DESIGN.md section 5)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fesdash.devices.participants import load_participant_json
+
+    try:
+        raw = load_participant_json(args.participant)
+        spec = ParticipantSpec.from_json(raw)
+    except ValueError as exc:
+        print(f"fesdash session-sim: {exc}", file=sys.stderr)
+        return 2
+    seed = args.seed if args.seed is not None else (spec.seed if spec.seed is not None else 0)
+    outcome = run_session(spec, seed, participant_json=raw)
+    if args.json:
+        print(json.dumps(outcome.report, indent=2))
+    else:
+        print(format_text(outcome.report))
+    return 0
+
+
+def format_text(report: dict[str, Any]) -> str:
+    ident = report["identification"]
+    lines = [f"max-voltage test: tolerated maximum {report['max_voltage_test']['tolerated_max']:g}",
+             f"identified: tau {ident.get('tau')} s (paper's rule {ident.get('tau_paper_rule')} s), "
+             f"IRC order {ident.get('irc', {}).get('order')}, f_max {ident.get('irc', {}).get('f_max')} N",
+             f"{'controller':<14}{'reference':<22}{'max':>8}{'mean':>8}{'mode':>8}{'std':>8}"]
+    for t in report["trials"]:
+        r = t["reference"]
+        ref = f"{r['kind']} {r['amplitude']:g} N" + (f" / {r['period_s']:g} s" if "period_s" in r else "")
+        m = t["metrics"]
+        lines.append(f"{t['controller']:<14}{ref:<22}{m['max']:>8.3f}{m['mean']:>8.3f}{m['mode']:>8.3f}"
+                     f"{m['std']:>8.3f}")
+    for s in report["skipped"]:
+        lines.append(f"skipped: {s['controller']} {s['reference']}: {s['reason']}")
+    return "\n".join(lines)
