@@ -42,7 +42,8 @@ def test_slow_client_drops_oldest_batches_and_is_told_how_many():
                       "result": {"u": list(range(5000))}})
         await asyncio.sleep(0)
         event = json.loads(await other.next_message())
-        assert event["type"] == "event" and event["event"]["kind"] == "estop" and "u" not in event["event"]["result"]
+        assert event["type"] == "event" and event["event"]["kind"] == "estop"
+        assert "u" not in event["event"]["result"]
 
     asyncio.run(scenario())
 
