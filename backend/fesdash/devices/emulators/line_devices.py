@@ -23,7 +23,7 @@ class LineStimulatorEmulator:
         self._clock = clock
         self.unit = unit
         self.maximum = maximum
-        self._splitter = LineSplitter(skip_first_partial=False)
+        self._splitter = LineSplitter(lenient_first=False)
         self.intensity = 0.0
         self._lease_until = -math.inf
         self.lease_expiries = 0
@@ -82,7 +82,7 @@ class LineSensorEmulator:
         self._source = source
         self._button = button
         self.sample_period_s = sample_period_s
-        self._splitter = LineSplitter(skip_first_partial=False)
+        self._splitter = LineSplitter(lenient_first=False)
         self._t0 = clock.now()
         self._next_at = self._t0
         self._seq = 0
@@ -91,12 +91,13 @@ class LineSensorEmulator:
         # fault injection
         self.streaming = True
         self.nonsense = False
+        self.announce = True             # answer I? with the sample rate
 
     def service(self) -> None:
         now = self._clock.now()
         data = self.terminal.read()
         for line in self._splitter.feed(data) if data else ():
-            if line == "I?":
+            if line == "I?" and self.announce:
                 self.terminal.write(f"I kind=sensor version=1 rate_hz={fmt(1 / self.sample_period_s)} "
                                     "axes=3 unit=N\n".encode("ascii"))
         for _ in range(1000):  # bounded catch-up

@@ -17,13 +17,21 @@ class LineError(ValueError):
     """A line the protocol does not allow; the message quotes it."""
 
 
-class LineSplitter:
-    """Bytes to lines. The bytes before the first newline are dropped (we may have started listening in
-    the middle of a line); an over-long line or a non-ASCII byte is reported as a :class:`LineError`."""
+class PartialLine(str):
+    """The first line after opening: possibly the tail of a line sent before we listened. A receiver that
+    cannot parse it drops it instead of reporting garbage."""
 
-    def __init__(self, skip_first_partial: bool = True) -> None:
+
+class LineSplitter:
+    """Bytes to lines; an over-long line or a non-ASCII byte is reported as a :class:`LineError`.
+
+    With ``lenient_first`` the first line is forgiven if it is malformed: the host may have started
+    listening in the middle of a line (it is dropped silently; a good first line is kept)."""
+
+    def __init__(self, lenient_first: bool = True) -> None:
         self._buffer = bytearray()
-        self._synced = not skip_first_partial
+        self._synced = True
+        self._lenient = lenient_first
 
     def feed(self, chunk: bytes) -> list[str | LineError]:
         self._buffer.extend(chunk)
@@ -43,17 +51,18 @@ class LineSplitter:
             if not self._synced:
                 self._synced = True
                 continue
+            first, self._lenient = self._lenient, False
             if raw.endswith(b"\r"):
                 raw = raw[:-1]
-            if len(raw) > MAX_LINE:
-                out.append(LineError(f"a line longer than {MAX_LINE} characters: {raw[:40]!r}..."))
-                continue
-            if any(b < 0x20 or b > 0x7E for b in raw):
-                out.append(LineError(f"non-printable bytes in a line: {raw[:40]!r}"))
+            if len(raw) > MAX_LINE or any(b < 0x20 or b > 0x7E for b in raw):
+                if not first:
+                    out.append(LineError(f"a line longer than {MAX_LINE} characters: {raw[:40]!r}..."
+                                         if len(raw) > MAX_LINE else f"non-printable bytes in a line: "
+                                         f"{raw[:40]!r}"))
                 continue
             text = raw.decode("ascii")
             if text and not text.startswith("#"):
-                out.append(text)
+                out.append(PartialLine(text) if first else text)
 
 
 def number(text: str, what: str, line: str) -> float:

@@ -29,6 +29,7 @@ from fesdash.devices.line_protocol.lines import (
     DEFAULT_BAUDRATE,
     LineError,
     LineSplitter,
+    PartialLine,
     integer,
     key_values,
     number,
@@ -274,7 +275,8 @@ class LineForceSensor:
             try:
                 self._handle(line, now)
             except LineError as exc:
-                self._fail(f"force sensor: garbage on the line ({exc})")
+                if not isinstance(line, PartialLine):
+                    self._fail(f"force sensor: garbage on the line ({exc})")
         self._check_rate()
 
     def _handle(self, line: str, now: float) -> None:

@@ -37,6 +37,7 @@ from fesdash.devices.line_protocol.lines import (
     DEFAULT_BAUDRATE,
     LineError,
     LineSplitter,
+    PartialLine,
     fmt,
     integer,
     key_values,
@@ -187,7 +188,8 @@ class LineStimulator:
             try:
                 self._handle(line)
             except LineError as exc:
-                self._fail(f"{NAME}: garbage on the line ({exc})")
+                if not isinstance(line, PartialLine):
+                    self._fail(f"{NAME}: garbage on the line ({exc})")
         if self._in_flight and self._clock.now() - self._in_flight[0][1] > self.ack_timeout_s + 1e-9:
             seq = self._in_flight[0][0]
             self._fail(f"{NAME}: no acknowledgement of command {seq} within {self.ack_timeout_s * 1000:.0f} "
