@@ -9,6 +9,7 @@ thousands of these, and one 16 s trial at 100 Hz must take well under 16 ms (``f
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,19 +100,13 @@ def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec
     controller.reset(reference, participant.model if model is None else model, float(ceiling))
 
     t_s = [k * h for k in range(n)]
-    ref = [0.0] * n
-    force = [0.0] * n
-    true_force = [0.0] * n
-    command = [0.0] * n
-    stim = [0.0] * n
-    z1 = [0.0] * n
-    z2 = [0.0] * n
-    z3 = [0.0] * n
-    gain = [1.0] * n
+    # array.array rows: as fast to fill as lists, and numpy takes them without a per-element conversion
+    ref, force, true_force, command, stim, z1, z2, z3, gain = (array("d", bytes(8 * n)) for _ in range(9))
     ctrl_step = controller.step
     sim_step = sim.step
     ref_value = reference.value
     has_observer = not math.isnan(controller.observer_state[0])
+    eso = getattr(controller, "eso", None)          # the ADRC family's observer, read without a call
     cap = float(ceiling)
     y = 0.0
     y_true = 0.0
@@ -128,19 +123,27 @@ def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec
         command[k] = u
         stim[k] = applied
         gain[k] = g
-        if has_observer:
+        if eso is not None:
+            z1[k] = eso.z1
+            z2[k] = eso.z2
+            z3[k] = eso.z3
+        elif has_observer:
             z1[k], z2[k], z3[k] = controller.observer_state
         reading = sim_step(applied)
         y = reading.force_n
         y_true = reading.true_force_n
         g = reading.fatigue_gain
         stop = stop or reading.wants_to_stop
+
+    def arr(a: array) -> np.ndarray:
+        return np.frombuffer(a, dtype=float)
+
     nan = np.full(n, np.nan)
     return TrialRun(
-        t_s=np.asarray(t_s), reference_n=np.asarray(ref), force_n=np.asarray(force),
-        true_force_n=np.asarray(true_force), command=np.asarray(command), stimulation=np.asarray(stim),
-        z1=np.asarray(z1) if has_observer else nan, z2=np.asarray(z2) if has_observer else nan.copy(),
-        z3=np.asarray(z3) if has_observer else nan.copy(), fatigue_gain=np.asarray(gain),
+        t_s=np.arange(n) * h, reference_n=arr(ref), force_n=arr(force),
+        true_force_n=arr(true_force), command=arr(command), stimulation=arr(stim),
+        z1=arr(z1) if has_observer else nan, z2=arr(z2) if has_observer else nan.copy(),
+        z3=arr(z3) if has_observer else nan.copy(), fatigue_gain=arr(gain),
         window_s=window_s or steady_state_window(reference, duration_s), ceiling=cap, wanted_to_stop=stop)
 
 

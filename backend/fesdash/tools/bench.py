@@ -11,7 +11,9 @@ import importlib
 import json
 
 #: benchmark name -> module implementing it. A benchmark appears here only once it works.
-BENCHMARKS: dict[str, str] = {}
+BENCHMARKS: dict[str, str] = {
+    "sim": "fesdash.tools.bench_sim",
+}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
