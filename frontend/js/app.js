@@ -96,7 +96,10 @@ async function route() {
   const screen = await import(r.module);
   const result = await screen.render(main, params, ctx);
   if (typeof result === "function") cleanup = result;
-  main.focus({ preventScroll: true });
+  // Screen readers and the keyboard start at the new screen, unless the screen focused a field itself.
+  if (!main.contains(document.activeElement) || document.activeElement === document.body) {
+    main.focus({ preventScroll: true });
+  }
 }
 
 window.addEventListener("fesdash:unauthorized", () => {

@@ -10,6 +10,7 @@ plot still has frames to draw. The first admin is made with ``fesdash user creat
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -39,7 +40,9 @@ def _fesdash() -> str:
 
 
 class Server:
-    def __init__(self, base_url: str, proc: subprocess.Popen, data_dir: Path, env: dict[str, str]) -> None:
+    def __init__(self, base_url: str, proc: subprocess.Popen, data_dir: Path, env: dict[str, str],
+                 log: Path) -> None:
+        self.log = log
         self.base_url = base_url
         self.proc = proc
         self.data_dir = data_dir
@@ -70,13 +73,16 @@ def _wait_healthy(url: str, proc: subprocess.Popen, log: Path, timeout_s: float 
     raise RuntimeError(f"fesdash serve did not answer within {timeout_s} s:\n{log.read_text()[-4000:]}")
 
 
-@pytest.fixture(scope="session")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+def _require_chromium() -> None:
     if not CHROMIUM.exists():
         if os.environ.get("CI") == "true":
             pytest.fail("/usr/bin/chromium is missing: the CI must install Debian's chromium")
         pytest.skip("/usr/bin/chromium is missing (apt-get install chromium): browser tests skipped")
-    root = tmp_path_factory.mktemp("e2e")
+
+
+@contextlib.contextmanager
+def run_server(root: Path, users: tuple[tuple[str, str, str], ...]) -> Iterator[Server]:
+    """``fesdash db upgrade``, the users, then ``fesdash serve`` on a free port; stopped on exit."""
     data_dir = root / "data"
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("FESDASH_")}
@@ -84,7 +90,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
                 "FESDASH_PORT": str(port), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
     exe = _fesdash()
     subprocess.run([exe, "db", "upgrade"], env=env, check=True, capture_output=True, text=True, timeout=120)
-    for name, password, role in ((*ADMIN, "admin"), (*CLINICIAN, "clinician")):
+    for name, password, role in users:
         subprocess.run([exe, "user", "create", name, "--role", role, "--password-stdin"], env=env, check=True,
                        input=password + "\n", capture_output=True, text=True, timeout=60)
     log = root / "serve.log"
@@ -94,7 +100,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     url = f"http://127.0.0.1:{port}"
     try:
         _wait_healthy(url, proc, log)
-        yield Server(url, proc, data_dir, env)
+        yield Server(url, proc, data_dir, env, log)
     finally:
         proc.terminate()
         try:
@@ -102,6 +108,14 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """One station for the browser tests, with an admin and a clinician."""
+    _require_chromium()
+    with run_server(tmp_path_factory.mktemp("e2e"), ((*ADMIN, "admin"), (*CLINICIAN, "clinician"))) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="session")

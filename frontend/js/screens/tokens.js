@@ -32,7 +32,7 @@ export async function render(main) {
     box.replaceChildren(table([
       { label: "Name", render: (t) => t.name },
       { label: "Prefix", render: (t) => h("code", {}, t.prefix || "") },
-      { label: "Owner", render: (t) => t.username || t.user || "–" },
+      { label: "Owner", render: (t) => t.username || (t.user_id != null ? `user #${t.user_id}` : "–") },
       { label: "Created", render: (t) => fmtTime(t.created_at) },
       { label: "Last used", render: (t) => fmtTime(t.last_used_at) },
       { label: "", render: (t) => {
