@@ -31,8 +31,10 @@ export function create({ sessionId, reload, panel }) {
       await reload();
     });
   });
+  let tared = false;
   tare.addEventListener("click", () => withButton(tare, msg, async () => {
     await api.post(`/sessions/${sessionId}/tare`, {});
+    tared = true;
     message(msg, "Sensor tared: the present force is the new zero.", "ok");
     await reload();
   }));
@@ -54,13 +56,13 @@ export function create({ sessionId, reload, panel }) {
     destroy: () => clearInterval(timer),
     state(s) {
       if (!s.checklistOk) return { status: "locked", note: "confirm the checklist first" };
-      return s.session.tared_at || s.tared ? { status: "done", note: "sensor tared" }
+      return tared ? { status: "done", note: "sensor tared" }
         : { status: "available", note: "check the live reading; tare" };
     },
     update(s) {
       const st = s.station || {};
       devices.textContent = s.virtual
-        ? `SIMULATED: virtual participant ${s.session.virtual_participant_name || ""}`.trim()
+        ? "SIMULATED: a virtual participant with a virtual stimulator and force sensor; nothing reaches a person."
         : `REAL devices: ${st.stimulator_kind || st.stimulator || "stimulator"} and ` +
           `${st.sensor_kind || st.force_sensor || "force sensor"}`;
       const limits = s.session.limits || {};
