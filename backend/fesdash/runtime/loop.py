@@ -1,0 +1,174 @@
+"""The deadline loop's timing: pacers (real deadlines or virtual time) and lateness statistics.
+
+DESIGN.md section 2: absolute deadlines ``t0 + k h`` on ``time.perf_counter`` (sleep until shortly before
+the deadline, then wait precisely), so that lateness never accumulates; a tick that starts more than one
+period late has missed a deadline (an *overrun*), and the loop skips to the next deadline in the future
+rather than bursting to catch up. While it waits, the loop hands the time to an ``io(timeout_s)`` callable
+(the control process waits on its command and e-stop pipes there), so that a command is taken between
+ticks and an e-stop the moment it arrives.
+
+With virtual devices the loop can run on virtual time at any speed: ``speed`` 1 is real time, 2 twice as
+fast, and 0 as fast as the CPU allows (tests, ``session-sim``). The tick time handed to the station is
+always ``k h``: exactly the deadline, on virtual and real time alike.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+
+#: Histogram resolution: log-spaced bins, this many per decade, from 1 us to 100 s.
+_BINS_PER_DECADE = 50
+_FLOOR_S = 1e-6
+_N_BINS = 8 * _BINS_PER_DECADE + 1
+#: How long before a deadline the loop stops sleeping and waits precisely (busy-waits).
+DEFAULT_SPIN_S = 0.0003
+
+
+class LatenessStats:
+    """Streaming lateness statistics: a log-spaced histogram (about 5 % resolution), exact max and mean,
+    and the overrun count. Percentiles are the upper edge of the bin that holds them (conservative)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.counts = [0] * _N_BINS
+        self.ticks = 0
+        self.overruns = 0
+        self.max_s = 0.0
+        self.sum_s = 0.0
+
+    def record(self, lateness_s: float, overrun: bool = False) -> None:
+        self.ticks += 1
+        self.sum_s += lateness_s
+        if lateness_s > self.max_s:
+            self.max_s = lateness_s
+        if overrun:
+            self.overruns += 1
+        if lateness_s <= _FLOOR_S:
+            self.counts[0] += 1
+        else:
+            i = int(_BINS_PER_DECADE * math.log10(lateness_s / _FLOOR_S)) + 1
+            self.counts[min(i, _N_BINS - 1)] += 1
+
+    def percentile_s(self, q: float) -> float:
+        """The ``q``-th percentile (0..100) of lateness, seconds (0 with no ticks)."""
+        if self.ticks == 0:
+            return 0.0
+        rank = q / 100.0 * self.ticks
+        seen = 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen >= rank and c:
+                edge = 0.0 if i == 0 else _FLOOR_S * 10 ** (i / _BINS_PER_DECADE)
+                return min(edge, self.max_s)
+        return self.max_s
+
+    def to_json(self) -> dict:
+        return {"ticks": self.ticks, "overruns": self.overruns,
+                "lateness_ms": {"p50": round(self.percentile_s(50) * 1e3, 4),
+                                "p99": round(self.percentile_s(99) * 1e3, 4),
+                                "max": round(self.max_s * 1e3, 4),
+                                "mean": round(self.sum_s / self.ticks * 1e3, 4) if self.ticks else 0.0}}
+
+
+class DeadlinePacer:
+    """Real deadlines ``t0 + k h / speed`` on ``time.perf_counter``. ``wait(io)`` returns at the next
+    deadline with ``(k, lateness_s, overrun)``, having given the waiting time to ``io(timeout_s)``."""
+
+    def __init__(self, period_s: float, speed: float = 1.0, spin_s: float = DEFAULT_SPIN_S) -> None:
+        if not (period_s > 0 and speed > 0):
+            raise ValueError("a deadline pacer needs period_s > 0 and speed > 0")
+        self.period_s = float(period_s)
+        self.wall_period_s = self.period_s / float(speed)
+        self.spin_s = float(spin_s)
+        self.k = -1
+        self.t0 = 0.0
+
+    def start(self) -> None:
+        self.t0 = time.perf_counter()
+        self.k = -1
+
+    def wait(self, io: Callable[[float], None]) -> tuple[int, float, bool]:
+        perf = time.perf_counter
+        self.k += 1
+        deadline = self.t0 + self.k * self.wall_period_s
+        while True:
+            remaining = deadline - perf()
+            if remaining <= self.spin_s:
+                break
+            io(remaining - self.spin_s)
+        while perf() < deadline:
+            pass
+        lateness = perf() - deadline
+        overrun = lateness > self.wall_period_s
+        if overrun:
+            # Skip the deadlines already missed: the next one is in the future.
+            self.k = int((perf() - self.t0) / self.wall_period_s)
+        return self.k, lateness, overrun
+
+    def resync(self) -> None:
+        """Start the deadlines afresh from now (after a long, deliberate pause such as opening devices);
+        keeps ``k`` increasing so that the tick time never goes back."""
+        self.t0 = time.perf_counter() - (self.k + 1) * self.wall_period_s
+
+
+class VirtualPacer:
+    """Speed 0: no waiting at all; every tick is exactly on its (virtual) deadline. ``io(0)`` is still
+    called between ticks so that commands and e-stops are taken."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = float(period_s)
+        self.k = -1
+
+    def start(self) -> None:
+        self.k = -1
+
+    def wait(self, io: Callable[[float], None]) -> tuple[int, float, bool]:
+        io(0.0)
+        self.k += 1
+        return self.k, 0.0, False
+
+    def resync(self) -> None:
+        pass
+
+
+def make_pacer(period_s: float, speed: float) -> DeadlinePacer | VirtualPacer:
+    return VirtualPacer(period_s) if speed == 0 else DeadlinePacer(period_s, speed)
+
+
+def tune_for_realtime(core: int | None = None) -> dict:
+    """Best effort, in the control process: pin to one core, ask for a real-time or high priority,
+    and cut the kernel's timer slack so that short sleeps end on time. Returns what was achieved."""
+    achieved: dict = {"pinned": None, "scheduler": "default", "timer_slack_ns": None}
+    if hasattr(os, "sched_setaffinity"):
+        try:
+            cpus = sorted(os.sched_getaffinity(0))
+            target = cpus[-1] if core is None else core
+            os.sched_setaffinity(0, {target})
+            achieved["pinned"] = target
+        except OSError:
+            pass
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            achieved["scheduler"] = "SCHED_FIFO"
+        except (OSError, AttributeError):
+            try:
+                os.nice(-5)
+                achieved["scheduler"] = "nice -5"
+            except OSError:
+                pass
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_TIMERSLACK = 29
+            if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+                achieved["timer_slack_ns"] = 1
+        except (OSError, AttributeError):
+            pass
+    return achieved
