@@ -15,7 +15,7 @@ import os
 import sys
 import threading
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
 from fesdash.api.auth import tokens
@@ -65,6 +65,7 @@ class AppContext:
         self._setup_digest: str | None = None
         self._pool: ProcessPoolExecutor | None = None
         self._pool_lock = threading.Lock()
+        self._designs: dict[tuple, Future] = {}
         self.station_lock = threading.Lock()  # one procedure start at a time (DB row + station command)
         from fesdash.api.station_events import StationEvents
 
@@ -121,6 +122,23 @@ class AppContext:
 
     def close_setup(self) -> None:
         self._setup_digest = None
+
+    # -- controller designs, cached per (model, controller, ceiling) ---------------------------------------
+    def design(self, model_id: int, model: dict, controller: str, tolerated_max: float | None) -> Future:
+        """The station's design of ``controller`` for a stored model, computed once in the worker pool (the
+        robust tuner takes seconds) and shared by the tuning preview and the tracking trials."""
+        from fesdash.api.workers import tune_parameters
+
+        key = (model_id, controller, tolerated_max)
+        with self._pool_lock:
+            future = self._designs.get(key)
+            if future is not None and not (future.done() and future.exception() is not None):
+                return future
+        future = self.pool.submit(tune_parameters, controller, model, self.settings.control_period_s,
+                                  tolerated_max)
+        with self._pool_lock:
+            self._designs[key] = future
+        return future
 
     # -- worker pool for fits and tuning ----------------------------------------------------------------
     @property

@@ -31,6 +31,8 @@ AUDITED = {"procedure_started": "stimulation_started", "procedure_finished": "st
 #: Arrays in a finished identification's result (the raw experiment) are not copied into the trial row:
 #: they are the trial's samples already.
 RAW_KEYS = ("u", "force_n", "stimulation", "force", "t_s")
+#: Controllers designed in the background as soon as a model is identified (the paper's pair).
+PREFETCH_DESIGNS = ("hybrid-adrc", "pid")
 
 
 class StationEvents:
@@ -87,7 +89,8 @@ class StationEvents:
         trial.result = {"phase": "fitting", **_slim(result)}
         session = sessions_repo.get_session(db, trial.session_id)
         previous = trial.model  # for the quick mode, the model it re-fits (set when the trial started)
-        future = self.ctx.pool.submit(fit_identification, mode, u, force, period_s, previous)
+        alignment = str(result.get("alignment") or "start")
+        future = self.ctx.pool.submit(fit_identification, mode, u, force, period_s, previous, alignment)
         self.fits_running += 1
         future.add_done_callback(lambda f: self._fit_done(f, trial.id, session.participant_id,
                                                           session.id, mode, result))
@@ -116,8 +119,12 @@ class StationEvents:
                                                  "model_id": row.id, "model_version": row.version})
                 trials_repo.add_event(db, trial_id, "model_identified", None, None,
                                       {"model_id": row.id, "version": row.version})
+                session = sessions_repo.get_session(db, session_id)
+                tolerated = session.tolerated_max if session else None
                 db.commit()
             self._announce(session_id, trial_id, "model_identified", None)
+            for controller in PREFETCH_DESIGNS:  # ready before the clinician asks for a tracking trial
+                self.ctx.design(row.id, fitted["model"], controller, tolerated)
         except Exception:
             log.exception("could not store the identification of trial %s", trial_id)
 

@@ -10,9 +10,13 @@ import numpy as np
 
 
 def fit_identification(mode: str, u: list[float] | np.ndarray, force_n: list[float] | np.ndarray,
-                       period_s: float, previous_model: dict | None = None) -> dict[str, Any]:
+                       period_s: float, previous_model: dict | None = None,
+                       alignment: str = "start") -> dict[str, Any]:
     """Fit the Hammerstein model (``full``) or re-fit the IRC only (``irc``, keeping the previous LAD and
-    tau); returns ``{"model": model JSON, "identification": the session-sim identification object}``."""
+    tau); returns ``{"model": model JSON, "identification": the session-sim identification object}``.
+
+    ``alignment="start"``: the station's records pair the force read at the start of a tick with the
+    stimulation written at that tick (see ``science.identification.identify``)."""
     from fesdash.science.identification import identify, identify_irc
     from fesdash.science.model import HammersteinModel
 
@@ -22,33 +26,38 @@ def fit_identification(mode: str, u: list[float] | np.ndarray, force_n: list[flo
         if previous_model is None:
             raise ValueError("the quick (irc) identification needs a previous model of this participant")
         prev = HammersteinModel.from_json(previous_model)
-        result = identify_irc(u_arr, f_arr, period_s, prev.lad, prev.tau_s)
+        result = identify_irc(u_arr, f_arr, period_s, prev.lad, prev.tau_s, alignment=alignment)
     else:
-        result = identify(u_arr, f_arr, period_s)
+        result = identify(u_arr, f_arr, period_s, alignment=alignment)
     return {"model": result.model.to_json(), "identification": result.to_json()}
 
 
-def tune_parameters(controller: str, model: dict, period_s: float) -> dict[str, Any]:
-    """The station's design procedure for ``controller`` on ``model`` (B's ``design_controller``)."""
-    from fesdash.science.controllers import design_controller
+def tune_parameters(controller: str, model: dict, period_s: float,
+                    tolerated_max: float | None = None) -> dict[str, Any]:
+    """The station's design procedure for ``controller`` on ``model`` (B's robust tuner; the published
+    values for ``hybrid-adrc-paper``), within the session's tolerated maximum when there is one."""
+    from fesdash.science.controllers import make_controller
     from fesdash.science.model import HammersteinModel
+    from fesdash.science.tuning import design_parameters
 
-    return dict(design_controller(controller, HammersteinModel.from_json(model), period_s).parameters)
+    params = design_parameters(controller, HammersteinModel.from_json(model), period_s,
+                               tolerated_max=tolerated_max)
+    return dict(make_controller(controller, period_s, params).parameters)
 
 
 def simulate(model: dict, controller: str, parameters: dict | None, reference: dict, duration_s: float,
-             period_s: float, seed: int, design: bool = True) -> dict[str, Any]:
+             period_s: float, seed: int, designed: dict | None = None) -> dict[str, Any]:
     """The tuning preview: the identified model run as a noiseless virtual participant under the chosen
-    controller and reference (B's ``simulate_trial``)."""
+    controller (``designed`` parameters, or designed here) and reference (B's ``simulate_trial``)."""
     from fesdash.science.closed_loop import simulate_trial
-    from fesdash.science.controllers import design_controller, make_controller
+    from fesdash.science.controllers import make_controller
     from fesdash.science.model import HammersteinModel
     from fesdash.science.participant import ParticipantSpec
     from fesdash.science.references import reference_from_json
 
     hm = HammersteinModel.from_json(model)
     ref = reference_from_json(reference)
-    base = dict(design_controller(controller, hm, period_s).parameters) if design else {}
+    base = designed if designed is not None else tune_parameters(controller, model, period_s)
     ctl = make_controller(controller, period_s, {**base, **(parameters or {})})
     spec = ParticipantSpec.from_json({**model, "tolerated_max": hm.irc.t_max})
     run = simulate_trial(ctl, ref, spec, duration_s, period_s, seed)

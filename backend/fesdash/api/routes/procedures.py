@@ -104,13 +104,12 @@ async def tracking(session_id: int, body: TrackingIn, user: CurrentUser, ctx: Co
     """A tracking trial: the controller designed for this session's identified model (the station's
     design procedure, in the worker pool), overridden by any ``parameters`` given; then the reference for
     ``duration_s``."""
-    from fesdash.api.workers import tune_parameters
-    from fesdash.science.controllers import CONTROLLER_NAMES, make_controller
+    from fesdash.api.routes.design import check_controller
+    from fesdash.science.controllers import make_controller
     from fesdash.science.references import reference_from_json
 
     name, overrides = _controller(body)
-    if name not in CONTROLLER_NAMES:
-        raise HTTPException(422, f"controller: unknown name {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
+    check_controller(name, overrides, ctx.settings.control_period_s)
     try:
         reference = reference_from_json(body.reference).to_json()
     except (ValueError, TypeError, KeyError) as exc:
@@ -122,8 +121,8 @@ async def tracking(session_id: int, body: TrackingIn, user: CurrentUser, ctx: Co
                             "max-voltage test and the identification first")
     period_s = ctx.settings.control_period_s
     try:
-        designed = await asyncio.wrap_future(ctx.pool.submit(tune_parameters, name, model_row.model,
-                                                             period_s))
+        designed = await asyncio.wrap_future(ctx.design(model_row.id, model_row.model, name,
+                                                        row.tolerated_max))
         parameters = {**designed, **overrides}
         make_controller(name, period_s, parameters)  # refuses a bad parameter, naming it
     except (ValueError, TypeError) as exc:
