@@ -56,27 +56,27 @@ class TrialRun:
 
     @property
     def stable(self) -> bool:
-        """False for a run that diverged or settled into a limit cycle.
+        """False for a run that diverged or lost the reference.
 
-        A run is unstable if anything is not finite, or if in the second half of the steady-state window the
-        stimulation swings between the floor and the ceiling (more than 10 % of the ticks at each rail), or
-        the true force's error there is larger than half the reference's peak. (A small limit cycle against
-        the floor is not caught here; it shows in ``activity_percent``, which tuning penalises.)
+        Judged on the true force (not the noisy measurement) over the steady-state window: unstable if
+        anything is not finite, if the mean |e| of the window's second half exceeds 30 % of the
+        reference's peak (the muscle is not following at all), or if the error grows: the last quarter's
+        mean |e| above 3 times the first quarter's and above 0.5 N. A chattering command or a small limit
+        cycle against the floor is not "unstable"; it shows in ``activity_percent``, which tuning penalises.
         """
         if not (np.all(np.isfinite(self.force_n)) and np.all(np.isfinite(self.stimulation))):
             return False
         start, end = self.window_s
-        half = self.t_s >= 0.5 * (start + end)
-        if not np.any(half):
+        inside = self.t_s >= start - 1e-9
+        err = np.abs(self.reference_n[inside] - self.true_force_n[inside])
+        if err.size < 8:
             return True
-        stim = self.stimulation[half]
-        at_floor = np.mean(stim <= 0.0)
-        at_ceiling = np.mean(stim >= self.ceiling * 0.999)
-        if at_floor > 0.1 and at_ceiling > 0.1:
+        peak = float(np.max(self.reference_n))
+        q = err.size // 4
+        if peak > 0 and float(np.mean(err[err.size // 2:])) > 0.3 * peak:
             return False
-        peak = float(np.max(self.reference_n)) if self.reference_n.size else 0.0
-        err = np.abs(self.reference_n[half] - self.true_force_n[half])
-        return not (peak > 0 and float(np.mean(err)) > 0.5 * peak)
+        first, last = float(np.mean(err[:q])), float(np.mean(err[-q:]))
+        return not (last > 3.0 * first and last > 0.5)
 
 
 def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec, duration_s: float,
