@@ -5,11 +5,18 @@ PORT is anything ``serial.serial_for_url`` accepts (``/dev/ttyUSB0``, ``COM3``, 
 on the same port is refused instead of interleaving its bytes with the first one's. URL handlers that have
 no notion of a lock (``loop://``, ``socket://``) open without it.
 
+Parity on pseudo-terminals: a pty has no parity bit, and Linux refuses ``PARENB`` on one (EINVAL; the
+first pyserial open silently drops it, the second fails). A port under ``/dev/pts/`` (the emulators') is
+therefore opened without parity; the bytes are the same.
+
 Reads never block (timeout 0): the control tick takes what has arrived. Writes may wait a few
 milliseconds for the driver's buffer, never longer (``write_timeout``), then count as a device fault.
 """
 
 from __future__ import annotations
+
+import os
+import termios
 
 import serial
 
@@ -24,6 +31,8 @@ def open_serial(url: str, *, baudrate: int, parity: str = serial.PARITY_NONE,
     """Open ``url`` for ``what`` (a name used in messages). Raises :class:`DeviceError` saying why not."""
     if not url or not url.strip():
         raise DeviceError(f"no serial port given for the {what}")
+    if is_pseudo_terminal(url):
+        parity = serial.PARITY_NONE
     try:
         port = serial.serial_for_url(url, do_not_open=True, baudrate=baudrate, parity=parity,
                                      bytesize=bytesize, stopbits=stopbits, timeout=0,
@@ -43,9 +52,13 @@ def open_serial(url: str, *, baudrate: int, parity: str = serial.PARITY_NONE,
             raise DeviceError(f"{what}: cannot open port {url}: is the device plugged in and the name "
                               f"right? ({text})") from None
         raise DeviceError(f"{what}: cannot open port {url}: {text}") from None
-    except OSError as exc:
+    except (OSError, termios.error) as exc:
         raise DeviceError(f"{what}: cannot open port {url}: {exc}") from None
     return port
+
+
+def is_pseudo_terminal(url: str) -> bool:
+    return os.path.realpath(url).startswith("/dev/pts/")
 
 
 def read_available(port: serial.SerialBase, what: str) -> bytes:

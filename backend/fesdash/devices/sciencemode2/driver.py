@@ -164,7 +164,11 @@ class RehaStim2Stimulator:
         self._service()
 
     def poll_error(self) -> str | None:
+        """The latched fault, or, while the handshake is still going on, a (not latched) sentence saying so:
+        a station refuses to start a procedure on a device that is not ready."""
         self._service()
+        if self._error is None and self._state in ("connecting", "initializing"):
+            return f"{NAME}: still connecting (waiting for the device's Init and the channel list set-up)"
         return self._error
 
     def close(self) -> None:
