@@ -130,9 +130,11 @@ def _irc_slope(model: HammersteinModel) -> float:
     return irc.f_max_n / max(irc.t_max - irc.t_min, 1e-6)
 
 
-def _space(name: str, model: HammersteinModel, period_s: float):
-    """(start vector in log space, grid offsets per dimension, builder(x) -> parameters)."""
+def _space(name: str, model: HammersteinModel, period_s: float, base: dict[str, Any] | None = None):
+    """(start vector in log space, grid offsets per dimension, builder(x) -> parameters); ``base``
+    overrides the preset's fixed parameters (e.g. the options beyond the paper on or off)."""
     lad, tau = model.lad, model.tau_s
+    fixed = {**PRESETS.get(name, {}), **(base or {})}
     wo_cap = 0.6 / period_s
     if name in ("pid", "pid-plain"):
         lam0 = max(3.0 * tau, 0.15)
@@ -141,20 +143,20 @@ def _space(name: str, model: HammersteinModel, period_s: float):
         def build(x):
             lam = math.exp(x[0])
             base = scale / (lad.b0 * lam)
-            return {**PRESETS[name], "kp": lad.a1 * base, "ki": lad.a0 * base * math.exp(x[1]),
+            return {**fixed, "kp": lad.a1 * base, "ki": lad.a0 * base * math.exp(x[1]),
                     "kd": base * math.exp(x[2])}
 
         return np.array([math.log(lam0), 0.0, 0.0]), [0.7, 0.7, 0.7], build
     if name == "hybrid-adrc":
         def build(x):
-            return {**PRESETS[name], "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap),
+            return {**fixed, "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap),
                     "td_r": math.exp(x[2])}
 
         wc0 = min(5.0, 0.5 / max(tau, 0.02))
         return np.array([math.log(wc0), math.log(min(25.0, wo_cap)), math.log(400.0)]), [0.7, 0.7, 1.4], build
     if name == "ladrc":
         def build(x):
-            return {**PRESETS[name], "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap)}
+            return {**fixed, "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap)}
 
         wc0 = min(4.0, 0.4 / max(tau, 0.02))
         return np.array([math.log(wc0), math.log(min(20.0, wo_cap))]), [0.7, 0.7], build
@@ -163,12 +165,14 @@ def _space(name: str, model: HammersteinModel, period_s: float):
 
 def tune(name: str, model: HammersteinModel, period_s: float, *, tolerated_max: float | None = None,
          input_noise_std: float | None = None, sensor_noise_std: float = 0.05, budget: int = 90,
-         perturbations: tuple[Perturbation, ...] = PERTURBATIONS) -> TuningResult:
+         perturbations: tuple[Perturbation, ...] = PERTURBATIONS,
+         base: dict[str, Any] | None = None) -> TuningResult:
     """Robust parameters for ``name`` on ``model`` (see the module docstring).
 
     ``tolerated_max`` is the ceiling (default: the IRC's ``t_max``); ``input_noise_std`` defaults to the
     paper's disturbance read harshly, 0.15 x ``tolerated_max`` (MATH.md section 4). ``budget`` is the number
-    of candidate evaluations (the same for every controller).
+    of candidate evaluations (the same for every controller). ``base``: fixed parameters over the
+    preset's (the searched ones are always set by the search).
     """
     if tolerated_max is None:
         tolerated_max = float(model.irc.t_max)
@@ -177,7 +181,7 @@ def tune(name: str, model: HammersteinModel, period_s: float, *, tolerated_max: 
     objective = Objective(name, model, period_s, tolerated_max=tolerated_max,
                           input_noise_std=input_noise_std, sensor_noise_std=sensor_noise_std,
                           perturbations=perturbations)
-    x0, steps, build = _space(name, model, period_s)
+    x0, steps, build = _space(name, model, period_s, base)
     k = len(steps)
     grid = np.stack(np.meshgrid(*[[-s, 0.0, s] for s in steps], indexing="ij"), -1).reshape(-1, k)
     if budget < len(grid) + k + 1:            # a small budget: the centre and a star along each axis
@@ -214,10 +218,69 @@ def _rounded(params: dict[str, Any]) -> dict[str, Any]:
 
 def design_parameters(name: str, model: HammersteinModel, period_s: float, *,
                       tolerated_max: float | None = None, input_noise_std: float | None = None,
-                      sensor_noise_std: float = 0.05) -> dict[str, Any]:
+                      sensor_noise_std: float = 0.05, base: dict[str, Any] | None = None) -> dict[str, Any]:
     """The station's design procedure: the robust tuner for the tunable controllers, the paper's
     published values (nothing to choose) for ``hybrid-adrc-paper``."""
     if name == "hybrid-adrc-paper":
-        return dict(PRESETS[name])
+        return {**PRESETS[name], **(base or {})}
     return tune(name, model, period_s, tolerated_max=tolerated_max, input_noise_std=input_noise_std,
-                sensor_noise_std=sensor_noise_std).parameters
+                sensor_noise_std=sensor_noise_std, base=base).parameters
+
+
+def tune_paper_order(model: HammersteinModel, period_s: float, *, tolerated_max: float | None = None,
+                     input_noise_std: float | None = None, sensor_noise_std: float = 0.05,
+                     seed: int = NOISE_SEED) -> TuningResult:
+    """The paper's manual path (sec. 3.2), one stage at a time, for ``hybrid-adrc``:
+
+    1. TD: a smooth reference: ``r`` such that the TD takes a 10 N step in half the LAD's 10-90 % rise
+       time (``2 sqrt(A / r) = t_rise / 2``).
+    2. ESO: "adjusted until it tracks the system states": the ``wo`` (grid 4 .. 0.6 / h) whose delayed-input
+       ESO, fed the applied force command of a random staircase, follows the true force best (RMS of
+       ``z1 - F``) under the noise.
+    3. NLSEF: the ``wc`` (grid 1 .. 12) with the least tracking cost on the references and perturbed models.
+    """
+    from fesdash.science.adrc.eso import ExtendedStateObserver, linear_eso_config
+
+    if tolerated_max is None:
+        tolerated_max = float(model.irc.t_max)
+    if input_noise_std is None:
+        input_noise_std = 0.15 * tolerated_max
+    h = period_s
+    t = np.arange(0.0, 10.0, h)
+    step = model.lad.step_response(t) / model.lad.dc_gain
+    rise = float(t[np.argmax(step >= 0.9)] - t[np.argmax(step >= 0.1)])
+    td_r = 4.0 * 10.0 / (0.5 * rise) ** 2
+
+    rng = np.random.default_rng(seed)
+    levels = rng.uniform(0.3, 0.9, 12) * tolerated_max
+    u = np.repeat(levels, int(round(2.0 / h)))
+    spec = ParticipantSpec(model, tolerated_max, input_noise_std, sensor_noise_std, None, seed)
+    from fesdash.science.participant import SimulatedParticipant
+
+    d = model.delay_samples(h)
+    best_wo, best_rms = None, math.inf
+    for wo in np.geomspace(4.0, 0.6 / h, 10):
+        sim = SimulatedParticipant(spec, h, seed=seed)
+        eso = ExtendedStateObserver(linear_eso_config(float(wo), model.lad.b0, h))
+        w = [model.irc.force_scalar(float(x)) for x in u]
+        y = 0.0
+        sq = 0.0
+        for k in range(u.size):
+            eso.step(y, w[k - d] if k >= d else 0.0)
+            reading = sim.step(float(u[k]))
+            y = reading.force_n
+            sq += (eso.z1 - reading.true_force_n) ** 2
+        rms = math.sqrt(sq / u.size)
+        if rms < best_rms:
+            best_wo, best_rms = float(wo), rms
+
+    objective = Objective("hybrid-adrc", model, h, tolerated_max=tolerated_max,
+                          input_noise_std=input_noise_std, sensor_noise_std=sensor_noise_std)
+    best_params, best = {}, math.inf
+    for wc in np.geomspace(1.0, 12.0, 8):
+        params = {**PRESETS["hybrid-adrc"], "td_r": td_r, "wo": best_wo, "wc": float(wc)}
+        cost = objective(params)
+        if cost < best:
+            best_params, best = params, cost
+    nominal = float(np.mean(objective.costs(best_params, objective.cases[:1])))
+    return TuningResult("hybrid-adrc", _rounded(best_params), best, nominal, objective.evaluations - 1)
