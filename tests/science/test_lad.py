@@ -92,3 +92,12 @@ def test_json_round_trip_and_report_key() -> None:
 def test_bad_lad_refused_naming_key(d, key: str) -> None:
     with pytest.raises(ModelError, match="^" + key):
         Lad.from_json(d)
+
+
+@pytest.mark.parametrize("lad", [PAPER_LAD, Lad(1.0, 2.0, 1.0), Lad(1.0, 2.0 + 1e-9, 1.0),
+                                 Lad(4.0, 10.0, 4.0), Lad(100.0, 0.5, 100.0)])
+@pytest.mark.parametrize("h", [0.01, 0.001, 0.1])
+def test_closed_form_discretisation_equals_matrix_exponential(lad: Lad, h: float) -> None:
+    a, b = lad.discretize(h), lad.discretize_expm(h)
+    np.testing.assert_allclose(np.array(a.ad), np.array(b.ad), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array(a.bd), np.array(b.bd), rtol=1e-12, atol=1e-16)

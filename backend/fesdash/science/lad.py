@@ -8,6 +8,7 @@ state ``x = (F, dF/dt)``, not by forward Euler (MATH.md section 1).
 from __future__ import annotations
 
 import cmath
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -91,6 +92,35 @@ class Lad:
 
     def discretize(self, period_s: float) -> DiscreteLad:
         """Exact zero-order-hold discretisation at ``period_s`` (matrix exponential)."""
+        h = check_number(period_s, "period_s", positive=True)
+        # e^(A h) = alpha0 I + alpha1 A (Cayley-Hamilton), written with the poles' mean m = -a1/2 and half
+        # difference x = (l1 - l2) h / 2 so that it stays exact for repeated and nearly repeated poles:
+        #   alpha1 = h e^(m h) sinh(x)/x,   alpha0 = e^(m h) (cosh x - m h sinh(x)/x).
+        # Pure Python, a few microseconds (identification discretises thousands of trial LADs); the tests
+        # check it against scipy's cont2discrete and ``discretize_expm``.
+        a0, a1, b0 = self.a0, self.a1, self.b0
+        m = -0.5 * a1
+        x = 0.5 * h * cmath.sqrt(a1 * a1 - 4.0 * a0)
+        if abs(x) < 1e-4:
+            x2 = x * x
+            sinhc = (1.0 + x2 / 6.0 + x2 * x2 / 120.0).real
+            sinh_half_sq = (x2 / 4.0 * (1.0 + x2 / 48.0) ** 2).real  # sinh(x/2)^2 to O(x^6)
+        else:
+            sinhc = (cmath.sinh(x) / x).real
+            sinh_half_sq = (cmath.sinh(0.5 * x) ** 2).real
+        e = math.exp(m * h)
+        alpha1 = h * e * sinhc
+        alpha0 = e * (1.0 + 2.0 * sinh_half_sq) - m * h * e * sinhc  # cosh x = 1 + 2 sinh^2(x/2)
+        one_minus_alpha0 = -math.expm1(m * h) - 2.0 * e * sinh_half_sq + m * h * e * sinhc
+        ad11, ad12 = alpha0, alpha1
+        ad21, ad22 = -a0 * alpha1, alpha0 - a1 * alpha1
+        # Bd = A^-1 (Ad - I) B with B = (0, b0): (b0 (1 - alpha0) / a0, b0 alpha1)
+        bd1 = one_minus_alpha0 * b0 / a0
+        bd2 = alpha1 * b0
+        return DiscreteLad(h, ((ad11, ad12), (ad21, ad22)), (bd1, bd2), (1.0, 0.0))
+
+    def discretize_expm(self, period_s: float) -> DiscreteLad:
+        """The same ZOH discretisation by the augmented matrix exponential (reference, slower)."""
         h = check_number(period_s, "period_s", positive=True)
         a, b, _ = self.state_space()
         m = np.zeros((3, 3))

@@ -1,0 +1,137 @@
+"""Identification of the modified Hammerstein model from one session's stimulation and force records.
+
+``identify`` (full): the ARX starting guess, then alternating rounds of the model-based delay grid and the
+output-error fit of LAD and dead zone (order 4, the paper's), then Table 1 for orders 1..5, the order rule,
+a final round at the chosen order, and the fit % on the held-out tail. ``identify_irc`` (the paper's quick
+identification): the IRC alone, with a participant's stored LAD and tau.
+
+Sample alignment: ``force_n[k]`` must be the force at the *end* of the period in which ``u[k]`` was held
+(``alignment="end"``, as ``science.plant`` returns it). Records of a control loop that reads the force at
+each tick before writing that tick's command pair ``u[k]`` with the force at the period's *start*: pass
+``alignment="start"`` and the first record's force is dropped, so the delay is not one sample too long.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from fesdash.science.identification.hammerstein import to_irc
+from fesdash.science.identification.irc_fit import MAX_ORDER, fit_irc_order, fit_table, select_order
+from fesdash.science.identification.lad_fit import arx_initial_guess, refine_output_error
+from fesdash.science.identification.result import IdentificationResult
+from fesdash.science.identification.tau import DelayProfile, subsample_minimum, tau_paper_rule
+from fesdash.science.irc import check_number
+from fesdash.science.lad import Lad
+from fesdash.science.model import HammersteinModel
+from fesdash.science.plant import simulate
+
+MIN_SAMPLES = 200
+
+
+def _prepare(u, force_n, period_s: float, alignment: str, validation_fraction: float):
+    h = check_number(period_s, "period_s", positive=True)
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(force_n, dtype=float)
+    if u.ndim != 1 or y.ndim != 1 or u.size != y.size:
+        raise ValueError(f"u, force_n: expected two 1-D arrays of the same length, got {u.shape} "
+                         f"and {y.shape}")
+    if alignment == "start":
+        u, y = u[:-1], y[1:]
+    elif alignment != "end":
+        raise ValueError(f"alignment: 'end' or 'start', got {alignment!r}")
+    if not (np.isfinite(u).all() and np.isfinite(y).all()):
+        raise ValueError("u, force_n: contain NaN or infinite values")
+    if u.size < MIN_SAMPLES:
+        raise ValueError(f"u: too short for an identification ({u.size} samples, at least {MIN_SAMPLES})")
+    if np.any(u < 0):
+        raise ValueError("u: stimulation cannot be negative")
+    u_top = float(u.max())
+    if u_top <= 0:
+        raise ValueError("u: no stimulation in the data")
+    vf = check_number(validation_fraction, "validation_fraction")
+    if not 0.0 < vf < 0.9:
+        raise ValueError(f"validation_fraction: must be in (0, 0.9), got {vf!r}")
+    n_train = int(round(u.size * (1.0 - vf)))
+    return u, y, h, u_top, n_train
+
+
+def _fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
+    den = float(np.linalg.norm(y - y.mean()))
+    return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / den) if den > 0 else float("nan")
+
+
+def _finish(u, y, h, n_train, model: HammersteinModel, fits, chosen, paper_rule, mode, t0, initial_lad=None,
+            details=None) -> IdentificationResult:
+    y_hat = simulate(model, u, h)
+    return IdentificationResult(
+        model=model,
+        tau_paper_rule_s=paper_rule,
+        fit_table=tuple(f.row for f in fits),
+        order=chosen.shape.order,
+        fit_percent=_fit_percent(y[n_train:], y_hat[n_train:]),
+        fit_percent_train=_fit_percent(y[:n_train], y_hat[:n_train]),
+        mode=mode,
+        n_train=n_train,
+        n_validation=u.size - n_train,
+        initial_lad=initial_lad,
+        details={**(details or {}), "compute_s": time.perf_counter() - t0},
+    )
+
+
+def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_fraction: float = 0.2,
+             max_tau_s: float = 0.4, max_order: int = MAX_ORDER, fit_order: int = 4) -> IdentificationResult:
+    """Full identification: LAD, tau and IRC from one experiment (e.g. ``identification_experiment``).
+
+    The delay is chosen on the *profile* of the output error: for each candidate delay the LAD and the IRC
+    are fitted (output error, warm-started from the neighbouring delay), and the delay with the smallest
+    error wins (MATH.md section 2). Fitting the LAD at one delay and then the delay at that LAD instead
+    creeps along the valley where a longer delay trades against a faster LAD.
+    """
+    t0 = time.perf_counter()
+    u, y, h, u_top, n_train = _prepare(u, force_n, period_s, alignment, validation_fraction)
+    rows = np.arange(n_train)
+    max_delay = int(round(check_number(max_tau_s, "max_tau_s", positive=True) / h))
+    guess = arx_initial_guess(u, y, n_train, h, u_top)
+    d0 = min(max_delay, int(round(guess.block_delay_s / h)))
+    start = fit_irc_order(u, y, rows, guess.lad, d0, h, fit_order, guess.t_min, u_top)
+    profile = DelayProfile(u, y, rows, h, u_top, guess.lad, start.shape)
+    d = profile.search(max_delay, coarse=max(1, int(round(0.05 / h))))
+    # the flat top and the dead zone at the chosen delay, globally, then output error again
+    oe = profile.results[d]
+    shape = fit_irc_order(u, y, rows, oe.lad, d, h, fit_order, oe.shape.t_min, u_top).shape
+    oe = refine_output_error(u, y, rows, h, d, shape, oe.lad, u_top)
+    fits = fit_table(u, y, rows, oe.lad, d, h, oe.shape.t_min, u_top, max_order)
+    chosen = select_order(fits)
+    lad = oe.lad
+    if chosen.shape.order != fit_order:
+        oe = refine_output_error(u, y, rows, h, d, chosen.shape, lad, u_top)
+        lad = oe.lad
+        fits = fit_table(u, y, rows, lad, d, h, oe.shape.t_min, u_top, max_order)
+        chosen = next(f for f in fits if f.shape.order == chosen.shape.order)
+    # sub-sample delay from the profile's parabola (its neighbours at the chosen order)
+    errors = {k: refine_output_error(u, y, rows, h, k, chosen.shape, lad, u_top).sse
+              for k in (d - 1, d + 1) if 0 <= k <= max_delay}
+    d_frac = subsample_minimum(d, errors.get(d - 1), chosen.sse, errors.get(d + 1))
+    model = HammersteinModel(to_irc(chosen.coefficients, chosen.shape), lad, d_frac * h)
+    details = {"tau_grid_s": d * h, "delays_tried": len(profile.results), "nfev": profile.nfev,
+               "arx_fallback": guess.used_fallback, "arx_lad": guess.lad.to_json()}
+    return _finish(u, y, h, n_train, model, fits, chosen, tau_paper_rule(u, y, h), "full", t0,
+                   initial_lad=guess.lad, details=details)
+
+
+def identify_irc(u, force_n, period_s: float, lad: Lad, tau_s: float, *, alignment: str = "end",
+                 validation_fraction: float = 0.2, max_order: int = MAX_ORDER) -> IdentificationResult:
+    """The paper's quick identification: the IRC again, LAD and tau kept from an earlier full one."""
+    t0 = time.perf_counter()
+    u, y, h, u_top, n_train = _prepare(u, force_n, period_s, alignment, validation_fraction)
+    if not isinstance(lad, Lad):
+        raise ValueError("lad: expected a Lad (the participant's stored LAD)")
+    tau = check_number(tau_s, "tau", non_negative=True)
+    rows = np.arange(n_train)
+    d = int(round(tau / h))
+    fits = fit_table(u, y, rows, lad, d, h, None, u_top, max_order)
+    chosen = select_order(fits)
+    model = HammersteinModel(to_irc(chosen.coefficients, chosen.shape), lad, tau)
+    return _finish(u, y, h, n_train, model, fits, chosen, tau_paper_rule(u, y, h), "irc", t0)
