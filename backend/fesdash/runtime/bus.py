@@ -82,6 +82,10 @@ class SampleBus:
             batch, self._batch, self._batch_start_s = self._batch, [], None
             self._put("samples", batch)
 
+    def status(self, status: dict) -> None:
+        """Hand on a status snapshot (to sinks that have ``on_status``); not ordered with the samples."""
+        self._put("status", status)
+
     def _put(self, kind: str, item: object) -> None:
         if self.inline:
             self._call(kind, item)
@@ -130,8 +134,10 @@ class SampleBus:
             try:
                 if kind == "samples":
                     sink.on_samples(item)  # type: ignore[arg-type]
-                else:
+                elif kind == "event":
                     sink.on_event(item)  # type: ignore[arg-type]
+                elif hasattr(sink, "on_status"):
+                    sink.on_status(item)  # type: ignore[attr-defined]
             except Exception:
                 self.sink_errors += 1
                 log.exception("a sink failed; the tick goes on")

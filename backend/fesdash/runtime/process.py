@@ -1,0 +1,257 @@
+"""The control process (DESIGN.md section 2): one loop that owns the devices and ticks on time.
+
+``control_main`` is the process's body (also run in a thread by tests, on virtual time). Between ticks
+the loop waits on three channels from the web process:
+
+- the **e-stop pipe** (one-way, read first, always): a request latches the gate and zeroes the stimulator
+  the moment it arrives; a shared counter that the client bumps before it writes to the pipe is checked on
+  every tick as well, so an e-stop gets through even if its message could not be written;
+- the **command pipe**: ``(req_id, name, kwargs)``, answered ``(req_id, True, payload)`` or
+  ``(req_id, False, (reason, code))``;
+- its end of the **data pipe** goes the other way: sample batches, events and status snapshots, written by
+  the sample bus's delivery thread, never by the tick.
+
+If the command pipe closes (the web process went away) or the parent process changes, stimulation goes to
+zero at once, what there is is flushed, and the process exits. SIGTERM does the same. At speed 0 the loop
+ticks only while the station is armed (a procedure running or the output above zero) and otherwise
+sleeps on its pipes, so that virtual time does not run away while nothing happens.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import importlib
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
+from typing import Any
+
+from fesdash.runtime.bus import SampleBus
+from fesdash.runtime.core import Station
+from fesdash.runtime.events import StationRefused
+from fesdash.runtime.loop import make_pacer, tune_for_realtime
+
+log = logging.getLogger(__name__)
+
+STATUS_EVERY_S = 0.2
+IDLE_WAIT_S = 0.2
+SWITCH_INTERVAL_S = 0.0001
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """What the control process needs to start (picklable: it crosses the spawn boundary)."""
+
+    period_s: float = 0.01
+    speed: float = 1.0
+    #: ``"module:attribute"`` of the device opener (a callable, or a class instantiated without
+    #: arguments); None: ``devices.factory.make_opener`` over ``settings``.
+    opener: str | None = None
+    #: Settings overrides for ``load_settings`` (stimulator, force_sensor, virtual_participant, ...).
+    settings: dict = field(default_factory=dict)
+    realtime: bool = True
+    batch_s: float = 0.04
+    slew_per_s: float | None = None
+    ramp_down_s: float = 1.0
+
+
+def resolve_opener(config: ControlConfig) -> Any:
+    if config.opener is None:
+        from fesdash.config import load_settings
+        from fesdash.devices.factory import make_opener
+        return make_opener(load_settings(control_period_s=config.period_s, **config.settings))
+    module_name, _, attr = config.opener.partition(":")
+    obj = getattr(importlib.import_module(module_name), attr)
+    return obj() if isinstance(obj, type) else obj
+
+
+class PipeSink:
+    """The control process's only sink: everything to the web process over the data pipe."""
+
+    def __init__(self, conn: Connection) -> None:
+        self.conn = conn
+        self.broken = False
+
+    def _send(self, message: tuple) -> None:
+        if self.broken:
+            return
+        try:
+            self.conn.send(message)
+        except (BrokenPipeError, EOFError, OSError):
+            self.broken = True
+
+    def on_samples(self, batch: list[dict]) -> None:
+        self._send(("samples", batch))
+
+    def on_event(self, event: dict) -> None:
+        self._send(("event", event))
+
+    def on_status(self, status: dict) -> None:
+        self._send(("status", status))
+
+
+class ControlLoop:
+    """The loop of the control process around a ``Station``."""
+
+    def __init__(self, config: ControlConfig, cmd_conn: Connection, estop_conn: Connection,
+                 data_conn: Connection, estop_counter: Any = None, in_thread: bool = False) -> None:
+        self.config = config
+        self.cmd_conn = cmd_conn
+        self.estop_conn = estop_conn
+        self.estop_counter = estop_counter
+        self._estops_seen = estop_counter.value if estop_counter is not None else 0
+        self.in_thread = in_thread
+        self.sink = PipeSink(data_conn)
+        self.bus = SampleBus([self.sink], batch_s=config.batch_s, lossless=config.speed == 0)
+        wall = config.period_s / config.speed if config.speed > 0 else config.period_s
+        self.station = Station(config.period_s, self.bus, resolve_opener(config), wall_period_s=wall,
+                               slew_per_s=config.slew_per_s, ramp_down_s=config.ramp_down_s)
+        self.pacer = make_pacer(config.period_s, config.speed)
+        self.running = True
+        self.exit_reason = ""
+        self._parent = os.getppid()
+        self._last_status = 0.0
+        self._status_key: tuple = ()
+        self.realtime: dict = {}
+
+    # -------------------------------------------------------------------------------- channels
+    def _take_estops(self) -> None:
+        """E-stops first: every message on the e-stop pipe, then the shared counter."""
+        got = False
+        try:
+            while self.estop_conn.poll():
+                source, requested_perf = self.estop_conn.recv()
+                self.station.estop(str(source))
+                self._estop_done(requested_perf, str(source))
+                got = True
+        except (EOFError, OSError):
+            pass
+        if self.estop_counter is not None:
+            value = self.estop_counter.value
+            if value != self._estops_seen:
+                self._estops_seen = value
+                if not got:
+                    self.station.estop("e-stop request")
+                    self._estop_done(None, "e-stop request")
+
+    def _estop_done(self, requested_perf: float | None, source: str) -> None:
+        latency = None if requested_perf is None else time.perf_counter() - requested_perf
+        self.station.emit("estop_latency", f"E-stop from {source} applied.", latency_s=latency)
+
+    def _take_command(self) -> None:
+        try:
+            req_id, name, kwargs = self.cmd_conn.recv()
+        except (EOFError, OSError):
+            self.stop("the web process went away (command pipe closed)")
+            return
+        started = time.perf_counter()
+        try:
+            if name == "shutdown":
+                self.stop("asked to shut down")
+                reply = (req_id, True, {"state": "shutdown"})
+            else:
+                reply = (req_id, True, self.station.handle(name, kwargs or {}))
+        except StationRefused as exc:
+            reply = (req_id, False, (exc.reason, exc.code))
+        except Exception as exc:  # a bug must not take the loop down with stimulation on
+            log.exception("command %s failed", name)
+            reply = (req_id, False, (f"The station could not carry out {name}: {type(exc).__name__}: {exc}",
+                                     500))
+        with contextlib.suppress(BrokenPipeError, OSError):
+            self.cmd_conn.send(reply)
+        self._push_status(force=True)
+        if time.perf_counter() - started > self.config.period_s and not self.station.armed:
+            self.pacer.resync()  # a slow command while idle (opening devices) is not a late tick
+
+    def io(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for e-stops and commands, and take them (e-stops first)."""
+        self._take_estops()
+        try:
+            ready = wait([self.estop_conn, self.cmd_conn], max(0.0, timeout_s))
+        except OSError:
+            ready = [self.cmd_conn]
+        if ready:
+            self._take_estops()
+            if self.cmd_conn in ready and self.running:
+                self._take_command()
+        if not self.in_thread and os.getppid() != self._parent:
+            self.stop("the parent process died")
+
+    def _push_status(self, force: bool = False) -> None:
+        """A status snapshot every ``STATUS_EVERY_S``, and at once when the state or procedure changes."""
+        now = time.perf_counter()
+        station = self.station
+        proc = station.procedure
+        key = (station.state(), proc.trial_id if proc else None, proc.done if proc else None,
+               station.session.session_id if station.session else None, station.input_problem)
+        if force or key != self._status_key or now - self._last_status >= STATUS_EVERY_S:
+            self._last_status = now
+            self._status_key = key
+            status = self.station.status()
+            status["realtime"] = self.realtime
+            status["speed"] = self.config.speed
+            self.bus.status(status)
+
+    def stop(self, reason: str) -> None:
+        if self.running:
+            self.running = False
+            self.exit_reason = reason
+
+    # ------------------------------------------------------------------------------------ loop
+    def run(self) -> None:
+        if self.config.realtime and self.config.speed > 0 and not self.in_thread:
+            self.realtime = tune_for_realtime()
+            # The bus's delivery thread shares this process's GIL: let the loop thread take it back
+            # within 0.1 ms of its deadline instead of the default 5 ms.
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
+            self.realtime["switch_interval_s"] = SWITCH_INTERVAL_S
+        gc.collect()
+        gc.freeze()
+        speed0 = self.config.speed == 0
+        station = self.station
+        pacer = self.pacer
+        pacer.start()
+        try:
+            while self.running:
+                if speed0 and not station.armed:
+                    self.io(IDLE_WAIT_S)
+                    self._push_status()
+                    continue
+                k, lateness, overrun = pacer.wait(self.io)
+                if not self.running:
+                    break
+                self._take_estops()
+                station.tick(k, lateness, overrun)
+                self._push_status()
+        finally:
+            self._shutdown()
+
+    def _shutdown(self) -> None:
+        try:
+            self.station.shutdown()
+        except Exception:
+            log.exception("shutting the station down")
+        if self.exit_reason:
+            self.station.emit("shutdown", f"The control process stopped: {self.exit_reason}.")
+        self._push_status(force=True)
+        self.bus.close(timeout_s=2.0)
+
+
+def control_main(config: ControlConfig, cmd_conn: Connection, estop_conn: Connection, data_conn: Connection,
+                 estop_counter: Any = None, in_thread: bool = False) -> None:
+    """The control process's entry point (``multiprocessing`` spawn target)."""
+    if not in_thread:
+        logging.basicConfig(level=logging.WARNING, format="fesdash-control %(levelname)s %(message)s")
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the web process decides; its exit closes the pipe
+    loop = ControlLoop(config, cmd_conn, estop_conn, data_conn, estop_counter, in_thread)
+    if not in_thread and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: loop.stop("terminated (SIGTERM)"))
+    loop.run()
+    with contextlib.suppress(OSError):
+        data_conn.close()
