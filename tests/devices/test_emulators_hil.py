@@ -1,0 +1,198 @@
+"""Hardware in the loop without hardware: engineer C's station, driven tick by tick on virtual time, runs a
+session through the real serial drivers, real pseudo-terminals and the emulated RehaStim2 and line force
+sensor (coupled through one virtual participant), and the same session on the direct virtual device.
+
+The emulators are serviced once per tick, before the station's tick, on the station's clock, so a command
+written at tick k reaches the emulated device at tick k+1 and its acknowledgement is read then: the serial
+path adds one tick of latency and the RehaStim2's update rate (one update per stimulation period), which
+the direct virtual device does not have. That is what the 10 % tolerance on the statistics allows for.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fesdash.config import load_settings
+from fesdash.devices.clock import ManualClock
+from fesdash.devices.emulators.station import EmulatedDevices
+from fesdash.devices.factory import make_opener, open_devices
+from fesdash.devices.participants import load_participant
+from fesdash.runtime.bus import SampleBus
+from fesdash.runtime.core import Station
+
+pytestmark = pytest.mark.hardware
+
+PERIOD_S = 0.01
+SEED = 7
+
+
+class ListSink:
+    def __init__(self) -> None:
+        self.samples: list[dict] = []
+        self.events: list[dict] = []
+
+    def on_samples(self, batch: list[dict]) -> None:
+        self.samples.extend(batch)
+
+    def on_event(self, event: dict) -> None:
+        self.events.append(event)
+
+
+class Session:
+    """A station on virtual time with either the direct virtual device or the emulated serial devices."""
+
+    def __init__(self, path: str, participant: str = "paper", stimulator: str = "sciencemode2") -> None:
+        self.spec = load_participant(participant)
+        self.clock = ManualClock()
+        self.sink = ListSink()
+        self.emulated: EmulatedDevices | None = None
+        if path == "virtual":
+            settings = load_settings()
+
+            def opener(device, participant_json, clock, period_s):
+                return open_devices(settings, self.spec, clock, device="virtual", period_s=period_s)
+        else:
+            self.emulated = EmulatedDevices(self.spec, self.clock, stimulator=stimulator, seed=SEED)
+            settings = load_settings(stimulator=self.emulated.stimulator_spec,
+                                     force_sensor=self.emulated.sensor_spec)
+            opener = make_opener(settings)
+        self.station = Station(PERIOD_S, SampleBus([self.sink], deliver="inline"), opener, self.clock)
+        self.k = 0
+        device = "virtual" if path == "virtual" else "serial"
+        self.station.handle("open_session", {"session_id": "s1", "device": device,
+                                             "participant_json": None})
+        if path == "virtual":  # the same noise draws on both paths
+            vp_devices = self.station.session.devices
+            assert vp_devices.is_virtual
+        self.station.handle("confirm_checklist", {})
+        self.ticks(60)  # the ScienceMode2 handshake (Init every 500 ms) completes on these ticks
+        assert self.station.status()["state"] == "idle", self.station.status()
+
+    @property
+    def devices(self):
+        return self.station.session.devices
+
+    def ticks(self, n: int, until=None) -> None:
+        for _ in range(n):
+            self.k += 1
+            self.clock.advance(self.k * PERIOD_S - self.clock.now())
+            if self.emulated is not None:
+                self.emulated.service()
+            self.station.tick(self.k)
+            if until is not None and until():
+                return
+
+    def run_procedure(self, command: str, limit_s: float, **kwargs) -> dict:
+        seen = len(self.sink.events)
+        self.station.handle(command, {"trial_id": f"t{seen}", **kwargs})
+
+        def ends() -> list[dict]:
+            return [e for e in self.sink.events[seen:]
+                    if e["kind"] in ("procedure_finished", "procedure_aborted")]
+        self.ticks(int(limit_s / PERIOD_S), until=lambda: bool(ends()))
+        ends = ends()
+        assert ends, f"{command} did not end within {limit_s} s"
+        self.ticks(150)  # ramped down and left
+        return ends[-1]
+
+    def close(self) -> None:
+        if self.emulated is not None:
+            self.station.handle("close_session", {}) if self.station.procedure is None else None
+            self.emulated.close()
+
+
+@pytest.fixture
+def serial_session():
+    s = Session("serial")
+    yield s
+    s.close()
+
+
+def test_max_voltage_test_through_the_ptys_matches_the_virtual_device():
+    results = {}
+    for path in ("virtual", "serial"):
+        session = Session(path)
+        try:
+            event = session.run_procedure("start_max_voltage_test", 60.0)
+            assert event["kind"] == "procedure_finished", event
+            top = session.devices.stimulator.intensity_range[1]
+            results[path] = event["result"]["tolerated_max"] / top  # as a fraction of the range
+            assert session.devices.stimulator.poll_error() is None
+        finally:
+            session.close()
+    # the paper participant tolerates 90 of 100 (asks to stop above it): the 10 % + 5 % staircase holds
+    # the 90 % level and is stopped during the 95 % one
+    assert results["virtual"] == pytest.approx(0.90)
+    assert results["serial"] == pytest.approx(results["virtual"], rel=0.10)
+
+
+def test_frozen_loop_stops_the_emulated_rehastim2_by_its_own_watchdog(serial_session):
+    s = serial_session
+    s.station.handle("start_max_voltage_test", {"trial_id": "mvt", "start": 200.0, "step": 10.0,
+                                                "step_duration_s": 5.0})
+    s.ticks(100)
+    emulator = s.emulated.stimulator
+    assert emulator.stimulating and s.station.status()["state"] == "stimulating"
+    frozen_k = s.k
+    last_packet_s = emulator._last_valid_at  # the driver's last packet (a Watchdog: the level is steady)
+    assert s.clock.now() - last_packet_s < 0.3 + 2 * PERIOD_S
+    # the control loop hangs: no ticks, so no driver call, no watchdog packet; the emulator keeps running
+    for _ in range(200):
+        s.clock.advance(PERIOD_S)
+        s.emulated.service()
+        if not emulator.stimulating:
+            break
+    assert 1.2 < s.clock.now() - last_packet_s <= 1.2 + PERIOD_S + 1e-9  # the device's 1200 ms
+    assert any("watchdog" in e for e in emulator.log.events)
+    # the loop wakes up: the next tick faults with the driver's reason, the samples are kept
+    samples_before = len(s.sink.samples)
+    s.k = round(s.clock.now() / PERIOD_S)
+    s.ticks(1)
+    status = s.station.status()
+    assert status["state"] == "fault"
+    assert "restarted the connection" in (status.get("fault_reason") or str(status))
+    assert len(s.sink.samples) > samples_before > frozen_k - 60
+    s.ticks(50)
+    assert not emulator.stimulating and s.devices.stimulator.poll_error() is not None
+    assert math.isfinite(s.sink.samples[-1]["t_s"])
+
+
+FAULTS = {
+    # name: (inject, words in the reason, ticks allowed from the injection to the fault)
+    "port closed": (lambda e: e.stimulator_pty.close(), "connection was lost", 1),
+    "garbage": (lambda e: e.stimulator.send_raw(b"\x00\x13 garbage"), "garbage", 1),
+    "no acknowledgement": (lambda e: setattr(e.stimulator, "respond", False), "within 100 ms", 16),
+    "stimulation error": (lambda e: e.stimulator.inject_stimulation_error(-2), "electrode error", 1),
+    "sensor lines stop": (lambda e: setattr(e.sensor, "streaming", False), "force", 4),
+    "sensor nonsense": (lambda e: setattr(e.sensor, "nonsense", True), "garbage", 1),
+}
+
+
+@pytest.mark.parametrize("name", list(FAULTS))
+def test_faults_stop_stimulation_on_the_next_tick_with_a_reason(serial_session, name):
+    inject, words, allowed = FAULTS[name]
+    s = serial_session
+    # a fast staircase, so that updates (and acknowledgements) keep flowing
+    s.station.handle("start_max_voltage_test", {"trial_id": "mvt", "start": 100.0, "step": 10.0,
+                                                "step_duration_s": 0.1})
+    s.ticks(50)
+    assert s.station.status()["state"] == "stimulating" and s.emulated.stimulator.stimulating
+    inject(s.emulated)
+    injected_k = s.k
+    s.ticks(allowed + 5, until=lambda: s.station.status()["state"] == "fault")
+    status = s.station.status()
+    assert status["state"] == "fault", status
+    assert s.k - injected_k <= allowed
+    reason = status.get("fault_reason") or ""
+    assert words in reason, reason
+    # zero on that very tick, the procedure aborted with the reason, its samples kept
+    fault_record = s.sink.samples[-1]
+    assert fault_record["stimulation"] == 0.0 and fault_record["trial_id"] == "mvt"
+    aborted = [e for e in s.sink.events if e["kind"] == "procedure_aborted"]
+    assert aborted and words in (aborted[-1].get("reason") or "")
+    assert sum(1 for r in s.sink.samples if r["trial_id"] == "mvt") >= 50
+    s.ticks(20)
+    if name != "port closed":  # with the line cut, the device stops by its own watchdog instead
+        assert not s.emulated.stimulator.stimulating
