@@ -75,3 +75,36 @@ def admin(api) -> TestClient:
 def clinician(api) -> TestClient:
     api.make_user("clin", "clinician")
     return api.login("clin")
+
+
+def thread_station(settings, sinks):
+    """The runtime's real control loop, in a thread of the test process, on virtual time (speed 0)."""
+    from fesdash.api.app import control_config
+    from fesdash.runtime.station import StationClient
+
+    return StationClient(control_config(settings), sinks=sinks, in_thread=True).start()
+
+
+@pytest.fixture()
+def station_api(tmp_path, monkeypatch) -> Iterator[Api]:
+    """An app with the station's control loop running in a thread at speed 0."""
+    yield from make_api(tmp_path, monkeypatch, station_factory=thread_station)
+
+
+def wait_trial(client: TestClient, trial_id: int, timeout_s: float = 60.0) -> dict:
+    """Poll ``GET /api/trials/{id}`` until the trial has left ``running`` (bounded)."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        trial = client.get(f"/api/trials/{trial_id}").json()
+        if trial["status"] != "running" or time.monotonic() > deadline:
+            return trial
+        time.sleep(0.05)  # waits for the loop thread and the worker pool, not for simulated time
+
+
+def audit_actions(api: Api) -> list[str]:
+    from fesdash.store.models import AuditEvent
+
+    with api.ctx.session_factory() as db:
+        return [row.action for row in db.query(AuditEvent).order_by(AuditEvent.id)]

@@ -46,13 +46,22 @@ def plotly_js_path() -> Path:
     return Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
 
 
+def control_config(settings: Settings) -> Any:
+    """The control process's configuration from the settings (devices, period, virtual speed)."""
+    from fesdash.runtime.process import ControlConfig
+
+    return ControlConfig(period_s=settings.control_period_s, speed=settings.virtual_speed,
+                         settings={"stimulator": settings.stimulator, "force_sensor": settings.force_sensor,
+                                   "virtual_participant": settings.virtual_participant,
+                                   "virtual_speed": settings.virtual_speed})
+
+
 def default_station_factory(settings: Settings, sinks: list[Any]) -> Any:
-    """The control process of the runtime (engineer C's ``StationClient``), started."""
+    """The control process of the runtime (``StationClient``, spawned), with the recorder and the hub as
+    its sinks."""
     from fesdash.runtime.station import StationClient
 
-    client = StationClient(settings, sinks=sinks)
-    client.start()
-    return client
+    return StationClient(control_config(settings), sinks=sinks).start()
 
 
 def create_app(settings: Settings | None = None, *, station_factory: StationFactory | None = None,

@@ -66,7 +66,7 @@ class AppContext:
         self._pool: ProcessPoolExecutor | None = None
         self._pool_lock = threading.Lock()
         self._designs: dict[tuple, Future] = {}
-        self.station_lock = threading.Lock()  # one procedure start at a time (DB row + station command)
+        self.station_lock = threading.RLock()  # one procedure start at a time (DB row + station command)
         from fesdash.api.station_events import StationEvents
 
         self.events = StationEvents(self)

@@ -21,14 +21,34 @@ def require_station(ctx: AppContext) -> Any:
 
 def call(ctx: AppContext, fn: Callable[[Any], Any]) -> Any:
     station = require_station(ctx)
+    if not getattr(station, "alive", True):
+        restart_station(ctx)
     try:
         return fn(station)
     except StationRefused as exc:
-        raise HTTPException(exc.code if exc.code in (409, 422) else 409, exc.reason) from None
+        raise HTTPException(exc.code if exc.code in (409, 422, 503) else 409, exc.reason) from None
     except (TimeoutError, BrokenPipeError, EOFError, ConnectionError) as exc:
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
                             f"the station's control process does not answer ({type(exc).__name__}); "
                             "it is being restarted or has faulted") from None
+
+
+def restart_station(ctx: AppContext) -> None:
+    """The control process died: the station is faulted (status says so) and refuses procedures until a
+    new one runs. The next command restarts it; the open session is gone with the old process."""
+    with ctx.station_lock:
+        station = ctx.station
+        if station is None or station.alive:
+            return
+        try:
+            station.restart()
+        except Exception as exc:
+            raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
+                                f"the control process had stopped and could not be restarted: {exc}"
+                                ) from None
+    raise HTTPException(status.HTTP_409_CONFLICT,
+                        "The control process had stopped (the station was faulted); "
+                        "it has been restarted: open the session again.")
 
 
 def station_status(ctx: AppContext) -> dict | None:
