@@ -32,6 +32,15 @@ export async function render(main, params) {
     h("a", { class: "btn btn-secondary", id: "report-link", href: `/api/trials/${id}/report`,
       target: "_blank", rel: "noopener" }, "Report page"));
   const p = trial.parameters || {};
+  const eventsBox = h("div", { id: "trial-events" });
+  // Event times are the station's clock; shown from the trial's first sample once the samples are in.
+  const showEvents = (t0) => eventsBox.replaceChildren(table([
+    { label: t0 === null ? "station time (s)" : "t (s)", render: (e) => fmt(e.t_s == null ? null
+      : e.t_s - (t0 ?? 0), 3) },
+    { label: "event", render: (e) => e.kind },
+    { label: "reason", render: (e) => e.reason || "–" },
+  ], events, { empty: "No events." }));
+  showEvents(null);
   main.append(
     h("div", { class: "page-head" }, h("h1", {}, `Trial #${trial.id}: ${describeTrial(trial)}`)),
     h("dl", { class: "facts" },
@@ -46,12 +55,7 @@ export async function render(main, params) {
     h("div", { class: "review-grid" },
       h("div", {}, plotEl, samplesNote),
       h("div", {}, metricsTable(trial.metrics))),
-    h("h2", {}, "Events"),
-    table([
-      { label: "t (s)", render: (e) => fmt(e.t_s, 3) },
-      { label: "event", render: (e) => e.kind },
-      { label: "reason", render: (e) => e.reason || "–" },
-    ], events, { empty: "No events." }),
+    h("h2", {}, "Events"), eventsBox,
     h("h2", {}, "Notes"), notesForm(trial),
     p && Object.keys(p).length ? h("details", {}, h("summary", {}, "Parameters and model (JSON)"),
       h("pre", {}, JSON.stringify({ parameters: p, model: trial.model, result: trial.result }, null, 2))) : null);
@@ -64,6 +68,7 @@ export async function render(main, params) {
       stimMax: finiteMax(samples.map((s) => s.stimulation), 1) * 1.1 || 1,
       xRange: samples.length ? [0, samples[samples.length - 1].t_s - samples[0].t_s] : undefined,
     }), CONFIG);
+    if (samples.length) showEvents(samples[0].t_s);
     samplesNote.textContent = `${samples.length} samples.` +
       (samples.length ? ` Zoom with the mouse; double-click to reset.` : "");
   } catch (err) {
