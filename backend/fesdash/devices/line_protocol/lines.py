@@ -54,7 +54,7 @@ class LineSplitter:
             first, self._lenient = self._lenient, False
             if raw.endswith(b"\r"):
                 raw = raw[:-1]
-            if len(raw) > MAX_LINE or any(b < 0x20 or b > 0x7E for b in raw):
+            if len(raw) > MAX_LINE or not (raw.isascii() and raw.decode("ascii").isprintable()):
                 if not first:
                     out.append(LineError(f"a line longer than {MAX_LINE} characters: {raw[:40]!r}..."
                                          if len(raw) > MAX_LINE else f"non-printable bytes in a line: "

@@ -123,6 +123,7 @@ class LineForceSensor:
         self._lost = 0
         self._history.clear()
         self._last_arrival: float | None = None
+        self._rate_checked_at = -math.inf
         self._button_down = False
         self._button_edge = False
         self.info: dict[str, str] = {}
@@ -232,8 +233,14 @@ class LineForceSensor:
     def _recent(self, window_s: float) -> list[tuple[float, float, float, float]]:
         if not self._history:
             return []
-        newest = self._history[-1][0]
-        return [r for r in self._history if r[0] >= newest - window_s - 1e-9]
+        oldest = self._history[-1][0] - window_s - 1e-9
+        out = []
+        for r in reversed(self._history):  # newest first; stop at the window's start
+            if r[0] < oldest:
+                break
+            out.append(r)
+        out.reverse()
+        return out
 
     def _calibrated(self, raw: tuple[float, float, float] | list[float]) -> tuple[float, float, float]:
         s, z = self._scale, self._zero_raw
@@ -335,11 +342,14 @@ class LineForceSensor:
         self._last_arrival = now
 
     def _check_rate(self) -> None:
-        """After 2 s of streaming, a rate off by more than ``rate_tolerance`` is a fault."""
+        """After 2 s of streaming, a rate off by more than ``rate_tolerance`` is a fault (checked once per
+        0.5 s of firmware time, so that a tick pays for it rarely)."""
         if self._error is not None or len(self._history) < 3:
             return
-        if self._history[-1][0] - self._history[0][0] < 2.0:
+        newest = self._history[-1][0]
+        if newest - self._history[0][0] < 2.0 or newest - self._rate_checked_at < 0.5:
             return
+        self._rate_checked_at = newest
         report = self._rate_report(window_s=2.0)
         if not report.ok:
             self._fail(report.message)
