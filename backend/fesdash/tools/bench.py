@@ -13,6 +13,7 @@ import json
 #: benchmark name -> module implementing it. A benchmark appears here only once it works.
 BENCHMARKS: dict[str, str] = {
     "sim": "fesdash.tools.bench_sim",
+    "serial": "fesdash.tools.bench_serial",
 }
 
 
