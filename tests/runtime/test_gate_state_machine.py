@@ -23,7 +23,7 @@ from fesdash.runtime.procedures.base import Procedure, Step
 from tests.runtime.conftest import PERIOD_S, Rig
 
 DEVICE_MAX = 100.0
-SLEW_STEP = DEVICE_MAX / 0.5 * PERIOD_S      # the default: whole range in 0.5 s
+SLEW_STEP = DEVICE_MAX / 0.25 * PERIOD_S     # the default: whole range in 0.25 s
 RAMP_TICKS = int(round(1.0 / PERIOD_S)) + 2
 EPS = 1e-9
 

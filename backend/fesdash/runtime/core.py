@@ -286,7 +286,7 @@ class Station:
             setattr(gate, key, value)
         monitor = InputMonitor(devices.sensor.sample_period_s, self.period_s,
                                getattr(devices.sensor, "range_n", None), start_s=self.t_s)
-        self.session = Session(str(session_id), devices, gate, monitor)
+        self.session = Session(session_id, devices, gate, monitor)
         if self.estop_without_session:
             gate.estop(self.estop_without_session, self.t_s)
             self.estop_without_session = None
@@ -404,7 +404,7 @@ class Station:
             if ceiling > cap:
                 raise StationRefused(f"ceiling {ceiling:g} is above the highest allowed intensity of {cap:g} "
                                      f"{gate.unit} (the device's range and the clinician's cap).", 422)
-        proc = MaxVoltageTest(str(trial_id), self.period_s, gate.device_max, start=start, step=step,
+        proc = MaxVoltageTest(trial_id, self.period_s, gate.device_max, start=start, step=step,
                               step_duration_s=step_duration_s, ceiling=cap if ceiling is None else ceiling)
         return self.start_procedure(proc)
 
@@ -421,7 +421,7 @@ class Station:
     def cmd_start_identification(self, trial_id: str, mode: str = "full", model_json: Any = None) -> dict:
         from fesdash.runtime.procedures.identification import make_identification_run
         s = self._check_can_start()
-        proc = make_identification_run(str(trial_id), self.period_s, s.gate, s.max_voltage_done, mode,
+        proc = make_identification_run(trial_id, self.period_s, s.gate, s.max_voltage_done, mode,
                                        model_json)
         return self.start_procedure(proc)
 
@@ -430,7 +430,7 @@ class Station:
                            model_json: Any = None) -> dict:
         from fesdash.runtime.procedures.tracking import make_tracking_run
         s = self._check_can_start()
-        proc = make_tracking_run(str(trial_id), self.period_s, s.gate, s.max_voltage_done, controller,
+        proc = make_tracking_run(trial_id, self.period_s, s.gate, s.max_voltage_done, controller,
                                  parameters, reference_json, duration_s, model_json)
         return self.start_procedure(proc)
 

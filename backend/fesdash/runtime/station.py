@@ -134,8 +134,8 @@ class StationClient:
                 while True:
                     remaining = deadline - time.monotonic()
                     if remaining <= 0 or not self._cmd.poll(remaining):
-                        raise StationRefused(f"The control process did not answer {name} within {timeout_s:g} s.",
-                                             503)
+                        raise StationRefused(f"The control process did not answer {name} within "
+                                             f"{timeout_s:g} s.", 503)
                     got_id, ok, payload = self._cmd.recv()
                     if got_id == req_id:
                         break
