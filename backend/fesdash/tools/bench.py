@@ -14,6 +14,9 @@ import json
 BENCHMARKS: dict[str, str] = {
     "sim": "fesdash.tools.bench_sim",
     "serial": "fesdash.tools.bench_serial",
+    "identification": "fesdash.tools.bench_identification",
+    "paper": "fesdash.tools.bench_paper",
+    "api": "fesdash.tools.bench_api",
 }
 
 

@@ -195,10 +195,16 @@ async def _live(api, base: str, token: str, args: argparse.Namespace) -> dict[st
                      json={"start": 10, "step": 2, "step_duration_s": args.seconds + 5, "ceiling": 60})
     trial.raise_for_status()
     await asyncio.sleep(args.seconds)
-    runtime = api.get("/api/runtime").json()
     stop.set()
     await asyncio.gather(*tasks, return_exceptions=True)
     api.post(f"/api/sessions/{sid}/stop")
+    trial_id = trial.json()["trial_id"]
+    record: dict = {}
+    for _ in range(100):  # the trial's own loop figures are in its record once it has ended
+        record = api.get(f"/api/trials/{trial_id}").json()
+        if record["status"] != "running":
+            break
+        await asyncio.sleep(0.1)
     offsets = [now - t_s for rows in arrivals for now, t_s, _ in rows]
     t0 = min(offsets) if offsets else 0.0
     latencies, gaps, received = [], 0, 0
@@ -207,7 +213,7 @@ async def _live(api, base: str, token: str, args: argparse.Namespace) -> dict[st
         gaps += sum(1 for a, b in zip(seqs, seqs[1:], strict=False) if b != a + 1)
         received += len(rows)
         latencies.extend((now - (t0 + t_s)) * 1000 for now, t_s, _ in rows)
-    loop = (runtime.get("station") or {}).get("loop") or {}
+    loop = (record.get("result") or {}).get("loop") or {}
     return {"latency_ms": {"p50": round(_pct(latencies, 50), 2), "p95": round(_pct(latencies, 95), 2),
                            "max": round(max(latencies), 2) if latencies else None,
                            "clients": args.clients, "reference": "above the fastest record",
