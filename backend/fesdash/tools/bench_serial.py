@@ -2,9 +2,10 @@
 
 Each tick (virtual time, 10 ms): the emulators run, then the tick's driver calls are timed as the runtime
 makes them (``sensor.read_latest``, both ``poll_error``s, ``stimulator.write`` with a sine command,
-``keep_alive``). The figures say whether the drivers ever hold the tick up (they must not wait for the
-device), and count what went over the line: RehaStim2 updates per second (one per stimulation period at
-most) and watchdog packets.
+``keep_alive``), in wall time and in the thread's CPU time. They say whether the drivers ever hold the tick
+up: they must not wait for the device, so wall time far above CPU time is the scheduler's doing. The
+counts say what went over the line: RehaStim2 updates per second (at most one per stimulation period) and
+watchdog packets, line-protocol lines per second.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ def _run_kind(kind: str, ticks: int) -> dict:
     stim, sensor = devices.stimulator, devices.sensor
     top = stim.intensity_range[1]
     costs_us: list[float] = []
+    cpu_us: list[float] = []
     errors = []
     samples = 0
     try:
@@ -43,6 +45,7 @@ def _run_kind(kind: str, ticks: int) -> dict:
             clock.advance(k * PERIOD_S - clock.now())
             emulated.service()
             t0 = time.perf_counter()
+            c0 = time.thread_time()
             sample = sensor.read_latest()
             error = stim.poll_error() if k > 60 else None  # the first 0.6 s: the ScienceMode2 handshake
             error = error or sensor.poll_error()
@@ -50,11 +53,13 @@ def _run_kind(kind: str, ticks: int) -> dict:
             stim.write(command)
             stim.keep_alive()
             costs_us.append((time.perf_counter() - t0) * 1e6)
+            cpu_us.append((time.thread_time() - c0) * 1e6)
             samples += sample is not None
             if error:
                 errors.append(error)
                 break
-        result = {"ticks": len(costs_us), "tick_cost_us": _summary(costs_us), "samples_read": samples,
+        result = {"ticks": len(costs_us), "tick_cost_us": _summary(costs_us),
+                  "tick_cpu_us": _summary(cpu_us), "samples_read": samples,
                   "errors": errors}
         emulator = emulated.stimulator
         if kind == "sciencemode2":
@@ -75,7 +80,8 @@ def _run_kind(kind: str, ticks: int) -> dict:
 def _summary(values: list[float]) -> dict:
     ordered = sorted(values)
     p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
-    return {"mean": round(statistics.fmean(values), 1), "p99": round(p99, 1), "max": round(ordered[-1], 1)}
+    return {"median": round(statistics.median(values), 1), "mean": round(statistics.fmean(values), 1),
+            "p99": round(p99, 1), "max": round(ordered[-1], 1)}
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -86,10 +92,11 @@ def run(args: argparse.Namespace) -> dict:
 def format_text(result: dict) -> str:
     lines = []
     for kind, r in result.items():
-        cost = r["tick_cost_us"]
+        cost, cpu = r["tick_cost_us"], r["tick_cpu_us"]
         extra = (f"{r['updates_per_s']} updates/s, {r['watchdogs']} watchdogs" if kind == "sciencemode2"
                  else f"{r['lines_per_s']} lines/s")
-        lines.append(f"{kind}: {r['ticks']} ticks, driver calls per tick mean {cost['mean']} us, "
-                     f"p99 {cost['p99']} us, max {cost['max']} us; {r['samples_read']} samples; {extra}; "
-                     f"errors: {r['errors'] or 'none'}")
+        lines.append(f"{kind}: {r['ticks']} ticks, driver calls per tick median {cost['median']} us, "
+                     f"mean {cost['mean']} us, p99 {cost['p99']} us, max {cost['max']} us (CPU time: median "
+                     f"{cpu['median']}, p99 {cpu['p99']}, max {cpu['max']} us); {r['samples_read']} samples; "
+                     f"{extra}; errors: {r['errors'] or 'none'}")
     return "\n".join(lines)
