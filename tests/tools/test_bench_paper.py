@@ -1,0 +1,41 @@
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from fesdash.science.participant import ParticipantSpec
+from fesdash.tools import bench_paper
+
+
+def test_population_is_drawn_around_the_presets_with_fatigue_on():
+    drawn = bench_paper.draw_population(21)
+    assert len(drawn) == 21 and len({label for label, _ in drawn}) == 21
+    specs = [ParticipantSpec.from_json(d) for _, d in drawn]
+    assert all(s.fatigue is not None and s.fatigue.rate_per_s > 0 for s in specs)
+    assert all(s.input_noise_std == pytest.approx(0.15 * s.tolerated_max, abs=1e-3) for s in specs)
+    taus = np.array([s.model.tau_s for s in specs])
+    assert taus.min() > 0.04 and taus.max() < 0.3 and np.ptp(taus) > 0.05      # spread, not copies
+    assert {label.split("#")[0] for label, _ in drawn} >= {"paper", "weaker", "sigmoid"}
+    assert bench_paper.draw_population(3) == drawn[:3]                         # deterministic
+
+
+def test_paper_tables_are_the_published_numbers():
+    t4 = bench_paper.PAPER_TABLES["table4_step_one_participant"]
+    assert t4["pid"]["mean"] == 0.767 and t4["hybrid-adrc"]["mean"] == 0.150
+    t5 = bench_paper.PAPER_TABLES["table5_sine_one_participant"]
+    assert t5["pid"]["max"] == 4.55 and t5["hybrid-adrc"]["std"] == 0.577
+
+
+@pytest.mark.slow
+def test_population_of_20_no_unstable_run_and_the_95th_percentiles():
+    """The issue's population check (also `fesdash bench paper`): 20 participants, fatigue on, each
+    identified, hybrid-adrc and pid designed from that identification by the same tuner."""
+    result = bench_paper.run(argparse.Namespace(seeds=1, population=20, jobs=1, sections="population"))
+    pop = result["population"]
+    assert pop["n"] == 20
+    adrc = pop["controllers"]["hybrid-adrc"]
+    assert adrc["unstable_runs"] == 0
+    assert adrc["step_mean_n_p95"] <= 0.3
+    assert adrc["sine_mean_n_p95"] <= 0.8

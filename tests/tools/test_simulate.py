@@ -1,0 +1,55 @@
+from __future__ import annotations
+
+import json
+
+from fesdash.cli import main
+
+PAPER_PID = json.dumps({"kp": 14.0, "ki": 18.0, "kd": 2.0})
+
+
+def _run_json(capsys, argv):
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_simulate_json_shape_and_protocol_window(capsys):
+    out = _run_json(capsys, ["simulate", "--participant", "paper", "--controller", "pid", "--reference",
+                             "step:10", "--parameters", PAPER_PID, "--json"])
+    assert set(out) == {"participant", "controller", "reference", "duration_s", "metrics"}
+    assert out["controller"]["name"] == "pid" and out["controller"]["parameters"]["kp"] == 14.0
+    assert out["reference"] == {"kind": "step", "amplitude": 10.0}
+    assert out["duration_s"] == 7.0 and out["metrics"]["window_s"] == [2.0, 7.0]
+    assert out["participant"]["tolerated_max"] == 90 and out["participant"]["seed"] == 0
+    assert 0.0 < out["metrics"]["mean"] < 1.0
+
+
+def test_simulate_sine_is_two_periods_and_seed_changes_the_noise(capsys):
+    argv = ["simulate", "--participant", "paper", "--controller", "hybrid-adrc", "--reference", "sine:15:8",
+            "--parameters", "{}", "--json"]
+    a = _run_json(capsys, argv + ["--seed", "1"])
+    b = _run_json(capsys, argv + ["--seed", "2"])
+    assert a["duration_s"] == 16.0 and a["metrics"]["window_s"] == [2.0, 16.0]
+    assert a["metrics"]["mean"] != b["metrics"]["mean"]
+    assert a["metrics"]["mean"] < 0.6
+
+
+def test_simulate_csv_reference_and_plot(tmp_path, capsys):
+    csv_path = tmp_path / "ref.csv"
+    csv_path.write_text("# a ramp and hold\nt_s,force_n\n0,0\n3,9\n8,9\n")
+    html = tmp_path / "out.html"
+    out = _run_json(capsys, ["simulate", "--participant", "paper", "--controller", "ladrc", "--reference",
+                             str(csv_path), "--parameters", "{}", "--json", "--plot", str(html)])
+    assert out["reference"]["kind"] == "csv" and out["reference"]["force_n"] == [0.0, 9.0, 9.0]
+    assert out["duration_s"] == 8.0
+    text = html.read_text()
+    assert "plotly" in text.lower() and "observer z1" in text and "stimulation" in text
+
+
+def test_simulate_bad_input_names_the_field(capsys):
+    assert main(["simulate", "--participant", "paper", "--controller", "pid", "--reference", "sine:15"]) == 2
+    assert "reference" in capsys.readouterr().err
+    assert main(["simulate", "--participant", "paper", "--controller", "pid", "--reference", "step:10",
+                 "--parameters", '{"kq": 1}']) == 2
+    assert "kq" in capsys.readouterr().err
+    assert main(["simulate", "--participant", "nobody", "--controller", "pid", "--reference", "step:10"]) == 2
+    assert "participant" in capsys.readouterr().err
