@@ -133,3 +133,14 @@ def test_hybrid_adrc_output_goes_through_the_inverse_irc():
     # held at zero force for 2 s the command saturates at the force the ceiling allows
     assert model.irc.force_scalar(u) == pytest.approx(model.irc.f_max_n, rel=1e-6)
     assert u <= model.irc.t_max + 1e-9
+
+
+def test_design_controller_uses_the_published_values_for_the_paper_preset():
+    from fesdash.science.controllers import design_controller
+    from fesdash.science.controllers.hybrid_adrc import ADRC_DEFAULTS
+
+    c = design_controller("hybrid-adrc-paper", paper_spec().model, H)
+    p = c.parameters
+    assert (p["td_r"], p["beta1"], p["beta2"], p["beta3"], p["k01"], p["k02"]) == (1e6, 40, 50, 100, 1.5, 0.8)
+    assert (p["eso_alpha"], p["eso_delta"], p["delayed_input"]) == (0.01, 0.3, True)
+    assert ADRC_DEFAULTS["b0"] is None          # b = the identified model's b0 at reset
