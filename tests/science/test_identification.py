@@ -55,8 +55,8 @@ def clean_results() -> dict:
 
 def test_experiments_are_bounded_and_shaped() -> None:
     steps = step_experiment(90, H)
-    assert steps.max() == pytest.approx(0.95 * 90) and steps.min() == 0.0
-    assert sorted(set(np.round(steps, 6))) == pytest.approx([0.0, 49.5, 67.5, 85.5])
+    assert steps.max() == pytest.approx(90) and steps.min() == 0.0
+    assert sorted(set(np.round(steps, 6))) == pytest.approx([0.0, 72.0, 81.0, 90.0])
     sweep = sine_sweep_experiment(90, H)
     assert sweep.max() == pytest.approx(90, abs=1e-6) and sweep.min() == 0.0
     full = identification_experiment(72.0, H)

@@ -19,7 +19,7 @@ import numpy as np
 
 from fesdash.science.irc import PolynomialIrc
 from fesdash.science.lad import Lad
-from fesdash.science.plant import delay, filter_activation
+from fesdash.science.plant import filter_activation
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,16 +56,34 @@ class LinearFit:
     sse: float
 
 
-def solve(filtered: np.ndarray, delay_samples: int, y: np.ndarray, rows: np.ndarray) -> LinearFit:
-    """Least squares of ``y[rows]`` on the delayed filtered basis."""
-    a = delay(filtered, delay_samples)[:, rows].T
-    yr = y[rows]
-    try:  # normal equations: q <= 5 columns on [0, 1]-scaled powers, well enough conditioned, fast
-        coef = np.linalg.solve(a.T @ a, a.T @ yr)
-    except np.linalg.LinAlgError:
-        coef, *_ = np.linalg.lstsq(a, yr, rcond=None)
-    r = yr - a @ coef
+def solve(filtered: np.ndarray, delay_samples: int, y: np.ndarray, rows: slice) -> LinearFit:
+    """Least squares of ``y[rows]`` (``rows`` = ``slice(0, n)``, the fitted prefix) on the filtered basis
+    delayed by ``delay_samples``; views, no copies (the output-error loop calls this thousands of times)."""
+    if rows.start not in (None, 0) or rows.step not in (None, 1):
+        raise ValueError("rows: the fitted rows are a prefix, slice(0, n)")
+    n = min(rows.stop, y.size)
+    d = min(max(int(delay_samples), 0), n)
+    a = filtered[:, : n - d]
+    coef = normal_equations(a, y[d:n])
+    r = np.empty(n)
+    r[:d] = y[:d]  # before the delay has passed, the model says rest
+    r[d:] = y[d:n] - coef @ a
     return LinearFit(coef, r, float(r @ r))
+
+
+def normal_equations(a: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares of ``y`` on the rows of ``a`` (``(p, n)``, p small) by the normal equations.
+
+    The Gram matrix is formed with ``einsum`` rather than BLAS: on a shared 2-core machine a multithreaded
+    BLAS call on these tall, thin matrices costs tens of milliseconds where a plain loop costs a fraction
+    of one. The columns here are few and scaled to [0, 1], so the squared condition number is harmless.
+    """
+    gram = np.einsum("in,jn->ij", a, a)
+    rhs = np.einsum("in,n->i", a, y)
+    try:
+        return np.linalg.solve(gram, rhs)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(a.T, y, rcond=None)[0]
 
 
 def to_polynomial(coefficients: np.ndarray, shape: IrcShape) -> np.ndarray:

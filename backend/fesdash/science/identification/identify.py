@@ -1,8 +1,8 @@
 """Identification of the modified Hammerstein model from one session's stimulation and force records.
 
-``identify`` (full): the ARX starting guess, then alternating rounds of the model-based delay grid and the
-output-error fit of LAD and dead zone (order 4, the paper's), then Table 1 for orders 1..5, the order rule,
-a final round at the chosen order, and the fit % on the held-out tail. ``identify_irc`` (the paper's quick
+``identify`` (full): the ARX starting guess; the output-error profile over the delay (LAD and dead zone
+fitted at each candidate, order 4, the paper's); Table 1 for orders 1..5 and the order rule; the delay
+refined on the step onsets; the fit % on the held-out tail. ``identify_irc`` (the paper's quick
 identification): the IRC alone, with a participant's stored LAD and tau.
 
 Sample alignment: ``force_n[k]`` must be the force at the *end* of the period in which ``u[k]`` was held
@@ -17,11 +17,17 @@ import time
 
 import numpy as np
 
-from fesdash.science.identification.hammerstein import to_irc
+from fesdash.science.identification.hammerstein import filtered_basis, to_irc
 from fesdash.science.identification.irc_fit import MAX_ORDER, fit_irc_order, fit_table, select_order
 from fesdash.science.identification.lad_fit import arx_initial_guess, refine_output_error
 from fesdash.science.identification.result import IdentificationResult
-from fesdash.science.identification.tau import DelayProfile, subsample_minimum, tau_paper_rule
+from fesdash.science.identification.tau import (
+    DelayProfile,
+    onset_delay,
+    onset_windows,
+    subsample_minimum,
+    tau_paper_rule,
+)
 from fesdash.science.irc import check_number
 from fesdash.science.lad import Lad
 from fesdash.science.model import HammersteinModel
@@ -81,17 +87,20 @@ def _finish(u, y, h, n_train, model: HammersteinModel, fits, chosen, paper_rule,
 
 
 def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_fraction: float = 0.2,
-             max_tau_s: float = 0.4, max_order: int = MAX_ORDER, fit_order: int = 4) -> IdentificationResult:
+             max_tau_s: float = 0.4, max_order: int = MAX_ORDER, fit_order: int = 4,
+             onset_rise_s: float = 0.4) -> IdentificationResult:
     """Full identification: LAD, tau and IRC from one experiment (e.g. ``identification_experiment``).
 
     The delay is chosen on the *profile* of the output error: for each candidate delay the LAD and the IRC
     are fitted (output error, warm-started from the neighbouring delay), and the delay with the smallest
     error wins (MATH.md section 2). Fitting the LAD at one delay and then the delay at that LAD instead
-    creeps along the valley where a longer delay trades against a faster LAD.
+    creeps along the valley where a longer delay trades against a faster LAD. Where the input has steps
+    from rest, the delay is then refined on the rises just after their onsets (``tau.onset_delay``), which
+    the input disturbance has not yet had time to blur, and LAD and IRC are refitted at that delay.
     """
     t0 = time.perf_counter()
     u, y, h, u_top, n_train = _prepare(u, force_n, period_s, alignment, validation_fraction)
-    rows = np.arange(n_train)
+    rows = slice(0, n_train)
     max_delay = int(round(check_number(max_tau_s, "max_tau_s", positive=True) / h))
     guess = arx_initial_guess(u, y, n_train, h, u_top)
     d0 = min(max_delay, int(round(guess.block_delay_s / h)))
@@ -114,8 +123,26 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
     errors = {k: refine_output_error(u, y, rows, h, k, chosen.shape, lad, u_top).sse
               for k in (d - 1, d + 1) if 0 <= k <= max_delay}
     d_frac = subsample_minimum(d, errors.get(d - 1), chosen.sse, errors.get(d + 1))
+    d_profile = d
+    # windows from each onset to the rise's first ``onset_rise_s`` after the delay (the profile's + 50 ms)
+    windows = onset_windows(u, h, min(max_delay, d + int(round(0.05 / h))), n_train, rise_s=onset_rise_s)
+    if windows:
+        def onset(chosen, lad):
+            prediction = chosen.coefficients @ filtered_basis(u, chosen.shape, lad, h)
+            return onset_delay(prediction, y, windows, max_delay)
+
+        d_on, d_on_frac, _ = onset(chosen, lad)
+        if d_on != d:  # refit LAD and IRC at the onset delay, then look once more
+            d = d_on
+            oe = refine_output_error(u, y, rows, h, d, chosen.shape, lad, u_top)
+            lad = oe.lad
+            fits = fit_table(u, y, rows, lad, d, h, oe.shape.t_min, u_top, max_order)
+            chosen = next(f for f in fits if f.shape.order == chosen.shape.order)
+            d_on, d_on_frac, _ = onset(chosen, lad)
+        d_frac = d_on_frac if d_on == d else float(d)
     model = HammersteinModel(to_irc(chosen.coefficients, chosen.shape), lad, d_frac * h)
-    details = {"tau_grid_s": d * h, "delays_tried": len(profile.results), "nfev": profile.nfev,
+    details = {"tau_profile_s": d_profile * h, "tau_onset_s": d_frac * h if windows else None,
+               "delays_tried": len(profile.results), "nfev": profile.nfev,
                "arx_fallback": guess.used_fallback, "arx_lad": guess.lad.to_json()}
     return _finish(u, y, h, n_train, model, fits, chosen, tau_paper_rule(u, y, h), "full", t0,
                    initial_lad=guess.lad, details=details)
@@ -129,7 +156,7 @@ def identify_irc(u, force_n, period_s: float, lad: Lad, tau_s: float, *, alignme
     if not isinstance(lad, Lad):
         raise ValueError("lad: expected a Lad (the participant's stored LAD)")
     tau = check_number(tau_s, "tau", non_negative=True)
-    rows = np.arange(n_train)
+    rows = slice(0, n_train)
     d = int(round(tau / h))
     fits = fit_table(u, y, rows, lad, d, h, None, u_top, max_order)
     chosen = select_order(fits)

@@ -52,13 +52,13 @@ def table_row(order: int, sse: float, y_rows: np.ndarray) -> FitRow:
     return FitRow(order, r2, adj, float(np.sqrt(sse / n)))
 
 
-def sse_for(u: np.ndarray, y: np.ndarray, rows: np.ndarray, lad: Lad, d: int, period_s: float,
+def sse_for(u: np.ndarray, y: np.ndarray, rows: slice, lad: Lad, d: int, period_s: float,
             shape: IrcShape) -> tuple[float, np.ndarray]:
     fit = solve(filtered_basis(u, shape, lad, period_s), d, y, rows)
     return fit.sse, fit.coefficients
 
 
-def fit_irc_order(u: np.ndarray, y: np.ndarray, rows: np.ndarray, lad: Lad, d: int, period_s: float,
+def fit_irc_order(u: np.ndarray, y: np.ndarray, rows: slice, lad: Lad, d: int, period_s: float,
                   order: int, t_min_start: float | None, u_top: float, *, coarse: int = 16) -> IrcFit:
     """The order-``order`` IRC with the best dead zone, LAD and delay fixed.
 
@@ -94,7 +94,7 @@ def fit_irc_order(u: np.ndarray, y: np.ndarray, rows: np.ndarray, lad: Lad, d: i
     return IrcFit(shape, coef, sse, table_row(order, sse, y[rows]))
 
 
-def fit_table(u: np.ndarray, y: np.ndarray, rows: np.ndarray, lad: Lad, d: int, period_s: float,
+def fit_table(u: np.ndarray, y: np.ndarray, rows: slice, lad: Lad, d: int, period_s: float,
               t_min_start: float | None, u_top: float, max_order: int = MAX_ORDER) -> list[IrcFit]:
     """Fits of order 1..max_order (Table 1), each from the same starting dead zone."""
     return [fit_irc_order(u, y, rows, lad, d, period_s, q, t_min_start, u_top)

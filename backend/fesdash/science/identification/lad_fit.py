@@ -9,7 +9,7 @@ input expanded in powers of u (so no IRC is needed yet), on data averaged over 5
 equation error is dominated by sensor noise and the estimate is badly biased: MATH.md section 2). The
 discrete poles are mapped back with ``s = ln(z) / h``.
 
-*Output error.* ``scipy.optimize.least_squares`` on the simulated force's residual over
+*Output error.* Levenberg-Marquardt on the simulated force's residual over
 ``(ln a1, ln a0, t_min)``; for each trial the IRC coefficients are solved linearly (variable projection),
 so the joint Hammerstein fit and the LAD fit settle together.
 """
@@ -21,9 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from fesdash.science.identification.hammerstein import IrcShape, filtered_basis, solve
+from fesdash.science.identification.hammerstein import IrcShape, filtered_basis, normal_equations, solve
 from fesdash.science.lad import Lad
 
 #: used when the ARX poles make no physical sense (unstable, oscillating z < 0): poles at -1 rad/s.
@@ -58,9 +57,9 @@ def arx_initial_guess(u: np.ndarray, y: np.ndarray, n_train: int, period_s: floa
         if nb - k0 < 10 * (2 * powers + 4):
             break
         rows = np.arange(k0, nb)
-        a = np.column_stack([-yb[rows - 1], -yb[rows - 2], phi[:, rows - 1 - dd].T, phi[:, rows - 2 - dd].T])
-        theta, *_ = np.linalg.lstsq(a, yb[rows], rcond=None)
-        r = yb[rows] - a @ theta
+        a = np.vstack([-yb[rows - 1], -yb[rows - 2], phi[:, rows - 1 - dd], phi[:, rows - 2 - dd]])
+        theta = normal_equations(a, yb[rows])
+        r = yb[rows] - theta @ a
         sse = float(r @ r) / rows.size
         if best is None or sse < best[0]:
             best = (sse, dd, theta)
@@ -103,9 +102,11 @@ class OutputErrorFit:
     nfev: int
 
 
-def refine_output_error(u: np.ndarray, y: np.ndarray, rows: np.ndarray, period_s: float, d: int,
-                        shape: IrcShape, lad: Lad, u_top: float, *, max_nfev: int = 200) -> OutputErrorFit:
-    """Minimise the simulated force's residual over (ln a1, ln a0, t_min), IRC coefficients by projection."""
+def refine_output_error(u: np.ndarray, y: np.ndarray, rows: slice, period_s: float, d: int,
+                        shape: IrcShape, lad: Lad, u_top: float, *, max_iterations: int = 40,
+                        rtol: float = 1e-9) -> OutputErrorFit:
+    """Minimise the simulated force's residual over (ln a1, ln a0, t_min), IRC coefficients by projection.
+    ``rtol``: stop once an iteration lowers the sum of squares by less than this fraction."""
 
     def residual(theta: np.ndarray) -> np.ndarray:
         trial_lad = unit_gain_lad(math.exp(theta[0]), math.exp(theta[1]))
@@ -113,11 +114,64 @@ def refine_output_error(u: np.ndarray, y: np.ndarray, rows: np.ndarray, period_s
         return solve(filtered_basis(u, trial, trial_lad, period_s), d, y, rows).residual
 
     hi_t = shape.clamp - 0.05 * u_top
+    lo = np.array([math.log(1e-3), math.log(1e-4), 0.0])
+    hi = np.array([math.log(1e3), math.log(1e4), hi_t])
     x0 = np.array([math.log(lad.a1), math.log(lad.a0), float(np.clip(shape.t_min, 0.0, hi_t - 1e-6))])
-    res = least_squares(residual, x0, bounds=([math.log(1e-3), math.log(1e-4), 0.0],
-                                              [math.log(1e3), math.log(1e4), hi_t]),
-                        x_scale=np.array([0.1, 0.1, 0.02 * u_top]), max_nfev=max_nfev, method="trf")
-    out_lad = unit_gain_lad(math.exp(res.x[0]), math.exp(res.x[1]))
-    out_shape = IrcShape(float(res.x[2]), shape.clamp, shape.scale, shape.order)
+    x, sse, nfev = levenberg_marquardt(residual, x0, lo, hi, np.array([0.1, 0.1, 0.02 * u_top]),
+                                       max_iterations=max_iterations, rtol=rtol)
+    out_lad = unit_gain_lad(math.exp(x[0]), math.exp(x[1]))
+    out_shape = IrcShape(float(x[2]), shape.clamp, shape.scale, shape.order)
     fit = solve(filtered_basis(u, out_shape, out_lad, period_s), d, y, rows)
-    return OutputErrorFit(out_lad, out_shape, fit.coefficients, fit.sse, int(res.nfev))
+    return OutputErrorFit(out_lad, out_shape, fit.coefficients, fit.sse, nfev)
+
+
+def levenberg_marquardt(fun, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, scale: np.ndarray, *,
+                        max_iterations: int = 40, rtol: float = 1e-10) -> tuple[np.ndarray, float, int]:
+    """Bounded Levenberg-Marquardt (Marquardt's diagonal scaling, steps clipped to the box) for a few
+    parameters and a long residual: forward-difference Jacobian, normal equations by ``einsum``.
+
+    Written out rather than ``scipy.optimize.least_squares`` because the latter's per-iteration
+    factorisations of the (n x 3) Jacobian go through a multithreaded BLAS, which on a shared 2-core
+    machine costs more than the residuals themselves. Returns (x, sum of squares, evaluations).
+    """
+    x = np.clip(np.asarray(x0, dtype=float), lo, hi)
+    r = fun(x)
+    cost = float(r @ r)
+    nfev = 1
+    lam = 1e-3
+    p = x.size
+    for _ in range(max_iterations):
+        jac = np.empty((p, r.size))
+        for i in range(p):
+            step = 1e-5 * scale[i]
+            xi = x.copy()
+            xi[i] += step
+            if xi[i] > hi[i]:
+                xi[i] = x[i] - step
+                step = -step
+            jac[i] = (fun(xi) - r) / step
+            nfev += 1
+        a = np.einsum("in,jn->ij", jac, jac)
+        g = np.einsum("in,n->i", jac, r)
+        diag = np.maximum(np.diag(a), 1e-12 * max(float(np.max(np.diag(a))), 1e-300))
+        improved = False
+        for _ in range(10):
+            try:
+                delta = np.linalg.solve(a + lam * np.diag(diag), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            x_new = np.clip(x + delta, lo, hi)
+            r_new = fun(x_new)
+            nfev += 1
+            cost_new = float(r_new @ r_new)
+            if cost_new < cost:
+                gain = (cost - cost_new) / max(cost, 1e-300)
+                x, r, cost = x_new, r_new, cost_new
+                lam = max(lam / 5.0, 1e-12)
+                improved = True
+                break
+            lam *= 4.0
+        if not improved or gain < rtol or np.max(np.abs(delta) / scale) < 1e-9:
+            break
+    return x, cost, nfev

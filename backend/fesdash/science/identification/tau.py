@@ -73,7 +73,7 @@ class DelayProfile:
     alternating "LAD at this delay, delay at this LAD", avoids creeping along the valley where a longer
     delay trades against a faster LAD."""
 
-    def __init__(self, u: np.ndarray, y: np.ndarray, rows: np.ndarray, period_s: float, u_top: float,
+    def __init__(self, u: np.ndarray, y: np.ndarray, rows: slice, period_s: float, u_top: float,
                  lad: Lad, shape: IrcShape) -> None:
         self.u, self.y, self.rows, self.h, self.u_top = u, y, rows, period_s, u_top
         self.start = (lad, shape)
@@ -87,7 +87,8 @@ class DelayProfile:
                 lad, shape = self.results[near].lad, self.results[near].shape
             else:
                 lad, shape = self.start
-            oe = refine_output_error(self.u, self.y, self.rows, self.h, d, shape, lad, self.u_top)
+            # comparing delays needs the error to a fraction of a percent, not the optimum to 1e-9
+            oe = refine_output_error(self.u, self.y, self.rows, self.h, d, shape, lad, self.u_top, rtol=1e-5)
             self.nfev += oe.nfev
             self.results[d] = oe
         return self.results[d]
@@ -120,3 +121,39 @@ def subsample_minimum(d: int, e_minus: float | None, e_0: float, e_plus: float |
     if curv <= 0:
         return float(d)
     return d + float(np.clip(0.5 * (e_minus - e_plus) / curv, -0.5, 0.5))
+
+
+def onset_windows(u: np.ndarray, period_s: float, max_delay: int, rows_limit: int,
+                  rise_s: float = 0.6) -> list[np.ndarray]:
+    """Row indices, per step from rest, of the first ``max_delay`` samples + ``rise_s`` after its onset
+    (within the fitted rows)."""
+    span = max_delay + int(round(rise_s / period_s))
+    return [np.arange(k, min(end, k + span, rows_limit)) for k, end in step_onsets(u, period_s)
+            if k + span <= rows_limit]
+
+
+def onset_delay(prediction: np.ndarray, y: np.ndarray, windows: list[np.ndarray],
+                max_delay: int) -> tuple[int, float, np.ndarray]:
+    """The delay that best fits the fitted model's rise to the measured one just after the steps from rest.
+
+    ``prediction`` is the fitted model's force without delay. Each window gets its own gain, so that the
+    *timing* of the rise is fitted, not its size: there the force has just left rest and the input
+    disturbance (which acts only while stimulation is on) has had little time to build up, whereas over
+    the whole record its slow wander biases the LAD by a few percent, and the delay of a whole-record fit
+    trades against that. Returns (delay, sub-sample delay, errors per delay).
+    """
+    errors = np.empty(max_delay + 1)
+    for d in range(max_delay + 1):
+        total = 0.0
+        for w in windows:
+            p = prediction[w - d] * (w >= d)
+            yw = y[w]
+            pp = float(p @ p)
+            g = float(p @ yw) / pp if pp > 0 else 0.0
+            r = yw - g * p
+            total += float(r @ r)
+        errors[d] = total
+    d = int(np.argmin(errors))
+    e_m = errors[d - 1] if d > 0 else None
+    e_p = errors[d + 1] if d < max_delay else None
+    return d, subsample_minimum(d, e_m, errors[d], e_p), errors
