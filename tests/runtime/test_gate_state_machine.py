@@ -19,13 +19,14 @@ from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from fesdash.runtime.events import StationRefused
-from fesdash.runtime.procedures.base import Procedure, Step
+from fesdash.runtime.procedures.base import REST_HOLD_S, Procedure, Step
 from tests.runtime.conftest import PERIOD_S, Rig
 
 DEVICE_MAX = 100.0
 SLEW_STEP = DEVICE_MAX / 0.25 * PERIOD_S     # the default: whole range in 0.25 s
 RAMP_TICKS = int(round(1.0 / PERIOD_S)) + 2
 EPS = 1e-9
+SETTLE_TICKS = int(round(REST_HOLD_S / PERIOD_S))   # every procedure first waits for the muscle to rest
 
 commands = st.one_of(st.floats(-50, 200), st.sampled_from([math.nan, math.inf, -math.inf, 1e9, 0.0]))
 
@@ -170,7 +171,7 @@ class GateMachine(RuleBasedStateMachine):
         except StationRefused:
             return
         self._read_events()
-        for _ in range(10 * levels_before_mark + 5):
+        for _ in range(SETTLE_TICKS + 10 * levels_before_mark + 5):
             self._tick()
             if not self.procedure_running:
                 return

@@ -121,8 +121,8 @@ def make_tracking_run(trial_id: Any, period_s: float, gate: SafetyGate, max_volt
     peak = _reference_peak(reference, duration, period_s)
     if peak > allowed + 1e-9:
         raise StationRefused(f"The reference asks for up to {peak:.1f} N, more than this participant can "
-                             f"give under the present ceiling: at most {allowed:.1f} N ({REFERENCE_MARGIN:.0%} of "
-                             f"{reachable:.1f} N from the identified model).", 422)
+                             f"give under the present ceiling: at most {allowed:.1f} N "
+                             f"({REFERENCE_MARGIN:.0%} of {reachable:.1f} N from the identified model).", 422)
     try:
         ctrl = make_controller(controller, period_s, parameters)
     except (ControllerError, ValueError, TypeError) as exc:
