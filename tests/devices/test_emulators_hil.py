@@ -18,7 +18,7 @@ from fesdash.config import load_settings
 from fesdash.devices.clock import ManualClock
 from fesdash.devices.emulators.station import EmulatedDevices
 from fesdash.devices.factory import make_opener, open_devices
-from fesdash.devices.participants import load_participant
+from fesdash.devices.participants import load_participant, load_participant_json
 from fesdash.runtime.bus import SampleBus
 from fesdash.runtime.core import Station
 
@@ -43,8 +43,10 @@ class ListSink:
 class Session:
     """A station on virtual time with either the direct virtual device or the emulated serial devices."""
 
-    def __init__(self, path: str, participant: str = "paper", stimulator: str = "sciencemode2") -> None:
-        self.spec = load_participant(participant)
+    def __init__(self, path: str, participant: str = "paper", stimulator: str = "sciencemode2",
+                 options: str = "") -> None:
+        # the same noise draws on both paths: the seed is the participant's own
+        self.spec = load_participant({**load_participant_json(participant), "seed": SEED})
         self.clock = ManualClock()
         self.sink = ListSink()
         self.emulated: EmulatedDevices | None = None
@@ -54,8 +56,8 @@ class Session:
             def opener(device, participant_json, clock, period_s):
                 return open_devices(settings, self.spec, clock, device="virtual", period_s=period_s)
         else:
-            self.emulated = EmulatedDevices(self.spec, self.clock, stimulator=stimulator, seed=SEED)
-            settings = load_settings(stimulator=self.emulated.stimulator_spec,
+            self.emulated = EmulatedDevices(self.spec, self.clock, stimulator=stimulator)
+            settings = load_settings(stimulator=self.emulated.stimulator_spec + options,
                                      force_sensor=self.emulated.sensor_spec)
             opener = make_opener(settings)
         self.station = Station(PERIOD_S, SampleBus([self.sink], deliver="inline"), opener, self.clock)
@@ -63,9 +65,7 @@ class Session:
         device = "virtual" if path == "virtual" else "serial"
         self.station.handle("open_session", {"session_id": "s1", "device": device,
                                              "participant_json": None})
-        if path == "virtual":  # the same noise draws on both paths
-            vp_devices = self.station.session.devices
-            assert vp_devices.is_virtual
+        assert self.station.session.devices.is_virtual == (path == "virtual")
         self.station.handle("confirm_checklist", {})
         self.ticks(60)  # the ScienceMode2 handshake (Init every 500 ms) completes on these ticks
         assert self.station.status()["state"] == "idle", self.station.status()
@@ -132,8 +132,9 @@ def test_frozen_loop_stops_the_emulated_rehastim2_by_its_own_watchdog(serial_ses
     s = serial_session
     s.station.handle("start_max_voltage_test", {"trial_id": "mvt", "start": 200.0, "step": 10.0,
                                                 "step_duration_s": 5.0})
-    s.ticks(100)
     emulator = s.emulated.stimulator
+    s.ticks(1000, until=lambda: emulator.stimulating)  # after the station's settle-to-rest
+    s.ticks(100)
     assert emulator.stimulating and s.station.status()["state"] == "stimulating"
     frozen_k = s.k
     last_packet_s = emulator._last_valid_at  # the driver's last packet (a Watchdog: the level is steady)
@@ -163,7 +164,8 @@ FAULTS = {
     # name: (inject, words in the reason, ticks allowed from the injection to the fault)
     "port closed": (lambda e: e.stimulator_pty.close(), "connection was lost", 1),
     "garbage": (lambda e: e.stimulator.send_raw(b"\x00\x13 garbage"), "garbage", 1),
-    "no acknowledgement": (lambda e: setattr(e.stimulator, "respond", False), "within 100 ms", 16),
+    # the next update goes out within one 0.1 s level (+ the 40 ms period); its answer is due 100 ms later
+    "no acknowledgement": (lambda e: setattr(e.stimulator, "respond", False), "within 100 ms", 26),
     "stimulation error": (lambda e: e.stimulator.inject_stimulation_error(-2), "electrode error", 1),
     "sensor lines stop": (lambda e: setattr(e.sensor, "streaming", False), "force", 4),
     "sensor nonsense": (lambda e: setattr(e.sensor, "nonsense", True), "garbage", 1),
@@ -177,16 +179,26 @@ def test_faults_stop_stimulation_on_the_next_tick_with_a_reason(serial_session, 
     # a fast staircase, so that updates (and acknowledgements) keep flowing
     s.station.handle("start_max_voltage_test", {"trial_id": "mvt", "start": 100.0, "step": 10.0,
                                                 "step_duration_s": 0.1})
+    s.ticks(1000, until=lambda: s.emulated.stimulator.stimulating)  # after the station's settle-to-rest
     s.ticks(50)
     assert s.station.status()["state"] == "stimulating" and s.emulated.stimulator.stimulating
     inject(s.emulated)
     injected_k = s.k
-    s.ticks(allowed + 5, until=lambda: s.station.status()["state"] == "fault")
+    sent = []
+
+    def faulted() -> bool:
+        flight = s.devices.stimulator._in_flight
+        if flight is not None and not sent:
+            sent.append(flight.sent_at)
+        return s.station.status()["state"] == "fault"
+    s.ticks(allowed + 5, until=faulted)
     status = s.station.status()
     assert status["state"] == "fault", status
     assert s.k - injected_k <= allowed
     reason = status.get("fault_reason") or ""
     assert words in reason, reason
+    if name == "no acknowledgement":  # on the first tick after the 100 ms of the unanswered command
+        assert s.clock.now() - sent[0] <= 0.1 + PERIOD_S + 1e-9
     # zero on that very tick, the procedure aborted with the reason, its samples kept
     fault_record = s.sink.samples[-1]
     assert fault_record["stimulation"] == 0.0 and fault_record["trial_id"] == "mvt"
@@ -196,3 +208,77 @@ def test_faults_stop_stimulation_on_the_next_tick_with_a_reason(serial_session, 
     s.ticks(20)
     if name != "port closed":  # with the line cut, the device stops by its own watchdog instead
         assert not s.emulated.stimulator.stimulating
+
+
+class WholeSession:
+    """Max-voltage test and identification (full) on one path, the fit in the caller (as the web process's
+    worker pool does); then tracking trials with a given model and the controller's preset parameters."""
+
+    def __init__(self, path: str, options: str = "") -> None:
+        import numpy as np
+
+        from fesdash.science.identification import identify
+
+        self.session = Session(path, options=options)
+        self.top = self.session.devices.stimulator.intensity_range[1]
+        mvt = self.session.run_procedure("start_max_voltage_test", 60.0)
+        assert mvt["kind"] == "procedure_finished", mvt
+        self.tolerated_fraction = mvt["result"]["tolerated_max"] / self.top
+        ident = self.session.run_procedure("start_identification", 150.0, mode="full")
+        assert ident["kind"] == "procedure_finished", ident
+        data = ident["result"]
+        self.model = identify(np.asarray(data["u"]), np.asarray(data["force_n"]), data["period_s"],
+                              alignment=data["alignment"]).model
+
+    def track(self, controller: str, references: list[dict], model_json: dict) -> list[dict]:
+        metrics = []
+        for reference in references:
+            duration = 16.0 if reference["kind"] == "sine" else 7.0
+            track = self.session.run_procedure("start_tracking", duration + 20.0, controller=controller,
+                                               parameters=None, reference_json=reference,
+                                               duration_s=duration, model_json=model_json)
+            assert track["kind"] == "procedure_finished", track
+            metrics.append(track["result"]["metrics"])
+        assert self.session.devices.stimulator.poll_error() is None
+        return metrics
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def test_whole_session_through_the_ptys_within_10_percent_of_the_virtual_device():
+    """Max-voltage test, full identification and the paper's protocol (steps of 10, 15, 20 N for 7 s, sines
+    of 10, 15, 20 N / 8 s for 16 s) with hybrid-adrc (preset parameters, the identified model's IRC
+    inverse), on the RehaStim2 path (25 Hz, pulse width 0..500 us) and on the direct virtual device
+    (0..100 %), same participant, same noise seed, each path with the model it identified itself, as a
+    station would.
+
+    The paths agree on the tolerated maximum and the recruitment curve; the serial path identifies a longer
+    delay (its 40 ms update period and the acknowledgement tick add to the participant's 0.1 s). Tracking:
+    the protocol's mean of each statistic of |e| within 10 %; single trials within 15 % (measured: RMSE
+    -10 % .. +8 %, mean -12.5 % .. +10 %; the two identifications differ, so single trials move either way).
+    """
+    references = [{"kind": "step", "amplitude": a} for a in (10, 15, 20)] + \
+        [{"kind": "sine", "amplitude": a, "period_s": 8} for a in (10, 15, 20)]
+    virtual = WholeSession("virtual")
+    serial = WholeSession("serial")
+    try:
+        factor = serial.top / virtual.top  # 500 us for 100 %
+        assert serial.tolerated_fraction == pytest.approx(virtual.tolerated_fraction, rel=0.10)
+        assert serial.model.irc.f_max_n == pytest.approx(virtual.model.irc.f_max_n, rel=0.10)
+        assert serial.model.irc.t_max / factor == pytest.approx(virtual.model.irc.t_max, rel=0.10)
+        assert serial.model.tau_s > virtual.model.tau_s  # the serial path's own latency shows as delay
+        mv = virtual.track("hybrid-adrc", references, virtual.model.to_json())
+        ms = serial.track("hybrid-adrc", references, serial.model.to_json())
+    finally:
+        virtual.close()
+        serial.close()
+    for ref, a, b in zip(references, mv, ms, strict=True):
+        print(ref, {k: (a[k], b[k], round(b[k] / a[k] - 1, 3)) for k in ("mean", "std", "rmse", "max")})
+    for key in ("mean", "std", "rmse", "max"):
+        average_virtual = sum(m[key] for m in mv) / len(references)
+        average_serial = sum(m[key] for m in ms) / len(references)
+        assert average_serial == pytest.approx(average_virtual, rel=0.10), key
+    for a, b in zip(mv, ms, strict=True):
+        for key in ("mean", "std", "rmse"):
+            assert b[key] == pytest.approx(a[key], rel=0.15), key
