@@ -55,9 +55,13 @@ def test_paper_preset_is_designed_with_the_published_values_and_bad_names_are_re
         tune("hybrid-adrc-paper", model, H)
 
 
-def test_objective_drops_references_the_model_cannot_reach():
+def test_objective_scales_references_the_model_cannot_reach():
     weak = paper_spec().model
     weak = weak.with_irc(weak.irc.scaled(0.6))        # f_max 15.9 N: the 15 N sine is out of reach
     objective = Objective("pid", weak, H, tolerated_max=80.0, input_noise_std=12.0, sensor_noise_std=0.05)
-    assert [r.kind for r, _ in objective.references] == ["step"]
+    (step, _), (sine, _) = objective.references
+    assert step.amplitude == 10.0 and sine.amplitude == pytest.approx(0.8 * weak.f_max_n, abs=0.01)
+    weaker = weak.with_irc(weak.irc.scaled(0.5))      # 8 N: the step too
+    objective = Objective("pid", weaker, H, tolerated_max=80.0, input_noise_std=12.0, sensor_noise_std=0.05)
+    assert objective.references[0][0].amplitude == pytest.approx(0.6 * weaker.f_max_n, abs=0.01)
     assert np.isfinite(objective({"kp": 4.0, "ki": 3.0, "kd": 2.0}))

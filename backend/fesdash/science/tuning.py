@@ -95,9 +95,9 @@ class Objective:
                  perturbations: tuple[Perturbation, ...] = PERTURBATIONS,
                  references: tuple = TUNING_REFERENCES) -> None:
         self.name, self.model, self.period_s = name, model, period_s
-        self.references = tuple(r for r in references if r[0].peak_n < 0.9 * model.f_max_n)
-        if not self.references:
-            raise ValueError(f"model: f_max {model.f_max_n:.3g} N is too small for the tuning references")
+        self.references = tuple(_within(r, d, model.f_max_n) for r, d in references)
+        if model.f_max_n <= 0:
+            raise ValueError(f"model: f_max {model.f_max_n:.3g} N: nothing to track")
         self.cases = [ParticipantSpec(p.apply(model), tolerated_max, input_noise_std, sensor_noise_std,
                                       None, NOISE_SEED + i) for i, p in enumerate(perturbations)]
         self.evaluations = 0
@@ -120,6 +120,16 @@ class Objective:
 
     def __call__(self, parameters: dict[str, Any]) -> float:
         return float(np.mean(self.costs(parameters)))
+
+
+def _within(reference: Any, duration_s: float, f_max_n: float) -> tuple[Any, float]:
+    """The reference, or a smaller one of its kind when the model cannot reach it (a weak participant
+    is tuned on what they can do: a step to 0.6 f_max, a sine to 0.8 f_max)."""
+    if reference.peak_n <= 0.9 * f_max_n:
+        return reference, duration_s
+    if isinstance(reference, SineReference):
+        return SineReference(round(0.8 * f_max_n, 2), reference.period_s), duration_s
+    return StepReference(round(0.6 * f_max_n, 2)), duration_s
 
 
 # ------------------------------------------------------------------------------ search spaces

@@ -129,6 +129,15 @@ def draw_population(n: int, seed: int = 0) -> list[tuple[str, dict[str, Any]]]:
 
 
 def _session_task(label: str, participant_json: dict, seed: int) -> dict[str, Any]:
+    """One session; an exception is reported (``error``) rather than ending the benchmark."""
+    try:
+        return _session(label, participant_json, seed)
+    except Exception as exc:  # noqa: BLE001  reported in the result, with the participant
+        return {"label": label, "seed": seed, "error": f"{type(exc).__name__}: {exc}", "trials": [],
+                "skipped": [], "tolerated_max": None, "identified_tau": None, "identified_f_max": None}
+
+
+def _session(label: str, participant_json: dict, seed: int) -> dict[str, Any]:
     from fesdash.science.participant import ParticipantSpec
     from fesdash.tools.session_sim import run_session
 
@@ -303,7 +312,9 @@ def _population_summary(runs: list[dict]) -> dict[str, Any]:
         "no_unstable_run": a["unstable_runs"] == 0,
         "p95_step": a["step_mean_n_p95"] <= TARGETS["population_p95_step_mean_n"],
         "p95_sine": a["sine_mean_n_p95"] <= TARGETS["population_p95_sine_mean_n"],
+        "no_session_failed": not any("error" in r for r in runs),
     }
+    out["errors"] = {r["label"]: r["error"] for r in runs if "error" in r}
     out["participants"] = [
         {
             "label": r["label"],
