@@ -63,13 +63,12 @@ def _run_kind(kind: str, ticks: int) -> dict:
                   "errors": errors}
         emulator = emulated.stimulator
         if kind == "sciencemode2":
-            received = emulator.log.received
+            counts = emulator.log.counts
             seconds = len(costs_us) * PERIOD_S
-            result["updates_per_s"] = round(sum(p.command == Command.START_CHANNEL_LIST_MODE
-                                                for p in received) / seconds, 2)
-            result["watchdogs"] = sum(p.command == Command.WATCHDOG for p in received)
+            result["updates_per_s"] = round(counts.get(Command.START_CHANNEL_LIST_MODE, 0) / seconds, 2)
+            result["watchdogs"] = counts.get(Command.WATCHDOG, 0)
         else:
-            result["lines_per_s"] = round(len(emulator.received) / (len(costs_us) * PERIOD_S), 2)
+            result["lines_per_s"] = round(emulator.lines_received / (len(costs_us) * PERIOD_S), 2)
         return result
     finally:
         stim.close()

@@ -28,7 +28,8 @@ class LineStimulatorEmulator:
         self._lease_until = -math.inf
         self.lease_expiries = 0
         self.respond = True
-        self.received: list[str] = []
+        self.received: list[str] = []    # the recent lines (bounded)
+        self.lines_received = 0
 
     def service(self) -> None:
         now = self._clock.now()
@@ -38,6 +39,7 @@ class LineStimulatorEmulator:
                 self._say(f"E bad line: {line}")
                 continue
             self.received.append(line)
+            self.lines_received += 1
             if len(self.received) > 2000:
                 del self.received[:1000]
             self._handle(line, now)

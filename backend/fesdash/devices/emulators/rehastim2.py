@@ -39,7 +39,8 @@ class EmulatorLog:
     """What the emulator did, for tests and the command line's messages."""
 
     events: list[str] = field(default_factory=list)
-    received: list[Packet] = field(default_factory=list)
+    received: list[Packet] = field(default_factory=list)   # the recent packets (bounded)
+    counts: dict[int, int] = field(default_factory=dict)    # every packet received, by command
     bad_frames: int = 0
 
     def add(self, event: str) -> None:
@@ -168,6 +169,7 @@ class RehaStim2Emulator:
 
     def _on_packet(self, packet: Packet, now: float) -> None:
         self.log.received.append(packet)
+        self.log.counts[packet.command] = self.log.counts.get(packet.command, 0) + 1
         if len(self.log.received) > 2000:
             del self.log.received[:1000]
         command = packet.command
