@@ -221,6 +221,8 @@ class GateMachine(RuleBasedStateMachine):
         running = proc is not None and not proc.done
         if button.pressed and running and self.prev_output > 0 and not self.latched:
             self.stopping, self.stop_ticks = True, 0
+        if button.pressed and running and self.pending_zero_reason == "invalid command":
+            self.pending_zero_reason = None  # the participant's stop ends the procedure before its step
         self._tick()  # the button is read once per tick
 
     @rule(source=st.sampled_from(["api", "keyboard", "cli"]))
@@ -254,6 +256,8 @@ class GateMachine(RuleBasedStateMachine):
         self.rig.sensor.force_n = force
         if cap is not None and force > cap:
             self.pending_zero_reason = "force cap"
+        elif self.pending_zero_reason == "force cap":
+            self.pending_zero_reason = None  # the cause went away before any tick saw it
 
     @rule(kind=st.sampled_from(["nan", "range", "stim_error", "sensor_error", "sensor_raises", "write_fails",
                                 "late"]))

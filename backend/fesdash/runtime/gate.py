@@ -99,8 +99,10 @@ class SafetyGate:
         self.last_written = 0.0
         self.estop_source: str | None = None
         self.fault_reason: str | None = None
-        self._ramp_level: float | None = None
-        self._ramp_step = 0.0
+        self._ramp_level: float | None = None    # a normal stop's present upper bound
+        self._ramp_from = 0.0
+        self._ramp_n = 0
+        self._ramp_ticks = 1
         self.clamp_count = 0          # clamp episodes (consecutive clamped ticks count once)
         self.clamped_ticks = 0
         self._clamping = False
@@ -175,8 +177,9 @@ class SafetyGate:
         """A normal stop: ramp from the present output to zero within ``ramp_down_s``."""
         if self.last_written <= 0 or self._ramp_level is not None:
             return
-        self._ramp_level = self.last_written
-        self._ramp_step = max(self.last_written * self.period_s / self.ramp_down_s, 1e-9)
+        self._ramp_level = self._ramp_from = self.last_written
+        self._ramp_n = 0
+        self._ramp_ticks = max(1, math.ceil(self.ramp_down_s / self.period_s - 1e-9))
         self._emit(ev.STOP, reason, t_s=t_s, from_intensity=self.last_written)
 
     def _zero_now(self, t_s: float) -> None:
@@ -213,8 +216,10 @@ class SafetyGate:
                                     "has been reached.", t_s)
             if self._ramp_level is not None:
                 # The ramp is an upper bound that falls linearly; with nothing asked it is the output.
-                self._ramp_level = max(0.0, self._ramp_level - self._ramp_step)
+                self._ramp_n += 1
+                self._ramp_level = self._ramp_from * max(0.0, 1.0 - self._ramp_n / self._ramp_ticks)
                 target = self._ramp_level if command is None else min(target, self._ramp_level)
+                target = min(target, self.last_written)   # a stop never rises (e.g. after a cap is lifted)
                 flags |= ev.FLAG_RAMP_DOWN
                 if self._ramp_level <= 0.0:
                     self._ramp_level = None
