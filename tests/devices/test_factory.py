@@ -59,8 +59,9 @@ def test_sciencemode2_settings_from_the_spec():
 def test_line_settings_from_the_spec():
     stim = make_stimulator("line:loop://#max=80,lease_ms=300", ManualClock())
     assert isinstance(stim, LineStimulator) and stim.intensity_range == (0.0, 80.0) and stim.lease_ms == 300
-    sensor = make_sensor("line:loop://#sample_period_s=0.005,resultant=z,scale_x=2.5", ManualClock())
-    assert isinstance(sensor, LineForceSensor) and sensor.sample_period_s == 0.005
+    sensor = make_sensor("line:loop://#sample_period_s=0.005,resultant=z,scale_x=2.5,range_n=200",
+                         ManualClock())
+    assert isinstance(sensor, LineForceSensor) and sensor.sample_period_s == 0.005 and sensor.range_n == 200
     assert sensor.resultant == "z" and sensor.scale == (2.5, 1.0, 1.0)
     with pytest.raises(ValueError, match="unknown device setting.*rate"):
         make_sensor("line:loop://#rate=5", ManualClock())

@@ -299,3 +299,33 @@ def test_current_control_with_electrode_area():
         assert r.emu.delivered().current_ma == 40 and r.emu.delivered().pulse_width_us == 250
     finally:
         r.close()
+
+
+def test_blocking_open_completes_against_a_running_emulator():
+    """The device repeats Init every 500 ms (real time here: the emulator runs in a thread)."""
+    import threading
+
+    from fesdash.devices.clock import MonotonicClock
+
+    pty = PseudoTerminal()
+    clock = MonotonicClock()
+    emu = RehaStim2Emulator(pty, clock)
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            emu.service()
+            pty.wait_readable(0.002)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    drv = RehaStim2Stimulator(pty.path, clock=clock)
+    try:
+        drv.open()  # blocks until the channel list is initialised (at most one Init period here)
+        assert drv.state == "ready" and drv.poll_error() is None
+        assert emu.connected and emu.mode == StimulationMode.INITIALIZED
+    finally:
+        drv.close()
+        stop.set()
+        thread.join(1.0)
+        pty.close()

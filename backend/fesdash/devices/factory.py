@@ -5,7 +5,7 @@ PORT is any pyserial URL. Device settings may follow a ``#``, as ``name=value`` 
 
     sciencemode2:/dev/ttyUSB0#control=pulse_width,current_ma=20,frequency_hz=25,channel=1,electrode_area_cm2=25
     line:/dev/ttyACM0#unit=%,max=100,lease_ms=200,baudrate=115200                       (stimulator)
-    line:/dev/ttyACM1#sample_period_s=0.01,resultant=magnitude,scale_x=1,baudrate=115200  (force sensor)
+    line:/dev/ttyACM1#sample_period_s=0.01,resultant=magnitude,scale_x=1,range_n=200  (force sensor)
 
 The names are listed in ``docs/hardware.md``. Serial devices are opened here; the ScienceMode2 handshake
 then completes on the first ticks (the device sends Init every 500 ms), and until it has, the stimulator's
@@ -104,9 +104,10 @@ def make_sensor(spec: str, clock: Clock) -> LineForceSensor:
     resultant = _take(options, "resultant", str, setting, "magnitude")
     baudrate = _take(options, "baudrate", int, setting, 115200)
     scale = tuple(_take(options, f"scale_{axis}", float, setting, 1.0) for axis in "xyz")
-    _leftovers(options, setting, "sample_period_s, resultant, scale_x, scale_y, scale_z, baudrate")
+    range_n = _take(options, "range_n", float, setting, None)
+    _leftovers(options, setting, "sample_period_s, resultant, scale_x, scale_y, scale_z, range_n, baudrate")
     return LineForceSensor(url, clock, sample_period_s=period, baudrate=baudrate, scale=scale,  # type: ignore
-                           resultant=resultant)
+                           resultant=resultant, range_n=range_n)
 
 
 def _participant(spec: ParticipantSpec | str | dict | None, settings: Settings) -> ParticipantSpec:

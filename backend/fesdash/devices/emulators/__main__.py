@@ -5,6 +5,7 @@ pseudo-terminals, coupled through a virtual participant, in real time. It prints
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from fesdash.devices.clock import MonotonicClock
@@ -26,6 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -33,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError) as exc:
         print(f"--participant: {exc}", file=sys.stderr)
         return 2
+    # a SIGTERM ends the loop like Ctrl-C does, so the pseudo-terminals are closed (the drivers see a hang-up)
+    signal.signal(signal.SIGTERM, _terminate)
     clock = MonotonicClock()
     devices = EmulatedDevices(spec, clock, stimulator=args.stimulator, sample_period_s=args.sample_period,
                               seed=args.seed, full_scale_nc=args.full_scale_nc)

@@ -90,14 +90,19 @@ class LineForceSensor:
 
     def __init__(self, port_url: str, clock: Clock | None = None, *, sample_period_s: float = 0.01,
                  baudrate: int = DEFAULT_BAUDRATE, scale: tuple[float, float, float] = (1.0, 1.0, 1.0),
-                 resultant: str = "magnitude", rate_tolerance: float = 0.2, history_s: float = 10.0) -> None:
+                 resultant: str = "magnitude", rate_tolerance: float = 0.2, history_s: float = 10.0,
+                 range_n: float | None = None) -> None:
         if not (math.isfinite(sample_period_s) and sample_period_s > 0):
             raise ValueError(f"sample_period_s must be a positive number, not {sample_period_s}")
         if resultant not in RESULTANTS:
             raise ValueError(f"resultant must be one of {', '.join(RESULTANTS)}, not {resultant!r}")
         if len(scale) != 3 or not all(math.isfinite(s) and s != 0 for s in scale):
             raise ValueError(f"scale must be three finite non-zero factors, not {scale}")
+        if range_n is not None and not (math.isfinite(range_n) and range_n > 0):
+            raise ValueError(f"range_n must be a positive force, not {range_n}")
         self.port_url = port_url
+        #: the sensor's measuring range (|force| in N); the runtime treats a reading beyond it as a fault
+        self.range_n = range_n
         self.sample_period_s = float(sample_period_s)
         self.baudrate = baudrate
         self.resultant = resultant
