@@ -172,13 +172,15 @@ def test_tracking_preconditions_are_refused_with_sentences():
     step = {"kind": "step", "amplitude": 10}
     m = _paper_model()
     with pytest.raises(StationRefused, match="max-voltage test") as info:
-        rig.cmd("start_tracking", trial_id=1, controller="pid", reference_json=step, duration_s=7, model_json=m)
+        rig.cmd("start_tracking", trial_id=1, controller="pid", reference_json=step, duration_s=7,
+                model_json=m)
     assert info.value.code == 409
     rig, _ = with_tolerance(90.0)
     cases = [
         (dict(controller="nope", reference_json=step, duration_s=7, model_json=m), 422, "controller"),
         (dict(controller="pid", reference_json=step, duration_s=7, model_json=None), 409, "identification"),
-        (dict(controller="pid", reference_json={"kind": "step"}, duration_s=7, model_json=m), 422, "amplitude"),
+        (dict(controller="pid", reference_json={"kind": "step"}, duration_s=7, model_json=m), 422,
+         "amplitude"),
         (dict(controller="pid", reference_json={"kind": "step", "amplitude": 26}, duration_s=7,
               model_json=m), 422, "more than this participant can give"),
         (dict(controller="pid", reference_json=step, duration_s=-1, model_json=m), 422, "duration_s"),
