@@ -59,6 +59,14 @@ class Rig:
             self.drv.keep_alive()
         self.pump()
 
+    def until_received(self, command: Command) -> None:
+        """Service the emulator until it has received ``command`` (bounded), e.g. after the driver closed."""
+        for _ in range(50):
+            self.pty.wait_readable(0.002)
+            self.emu.service()
+            if self.emu.log.counts.get(command):
+                return
+
     def starts(self) -> list:
         return [p for p in self.emu.log.received if p.command == Command.START_CHANNEL_LIST_MODE]
 
@@ -255,8 +263,20 @@ def test_close_stops_the_channel_list(rig):
     rig.connect()
     rig.tick(250)
     rig.drv.close()
-    rig.emu.service()
+    rig.until_received(Command.STOP_CHANNEL_LIST_MODE)
     assert rig.emu.mode == StimulationMode.START and not rig.emu.stimulating
+
+
+def test_close_with_a_command_in_flight_still_stops(rig):
+    rig.connect()
+    rig.tick(250)
+    rig.clock.advance(0.05)
+    rig.drv.write(300)  # goes out; its acknowledgement has not been read when the session closes
+    assert rig.drv._in_flight is not None
+    rig.drv.close()  # waits at most 100 ms for the answer (nobody services the emulator here), then stops
+    rig.until_received(Command.STOP_CHANNEL_LIST_MODE)
+    assert rig.emu.log.received[-1].command == Command.STOP_CHANNEL_LIST_MODE
+    assert not rig.emu.stimulating
 
 
 def test_second_station_on_the_same_port_is_refused(rig):

@@ -82,6 +82,7 @@ class RehaStim2Stimulator:
         self._watchdog_interval_s = watchdog_interval_s
         self._accepted_versions = accepted_versions
         self._port: serial.SerialBase | None = None
+        self._closing = False
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -172,19 +173,31 @@ class RehaStim2Stimulator:
         return self._error
 
     def close(self) -> None:
-        port, self._port = self._port, None
-        if port is None:
+        """StopChannelListMode, then close the port. This may wait (real time) for the acknowledgement of a
+        command in flight, at most the protocol's 100 ms, so that the stop is not dropped: it runs when a
+        session closes, not on a tick."""
+        if self._port is None:
             return
+        self._closing = True
         try:
-            if self._state in ("initializing", "ready") and (self._in_flight is None or self._timed_out()):
-                port.write(cmd.stop_channel_list_mode(self._next_number()))
-                port.flush()
-        except (serial.SerialException, OSError, TypeError, AttributeError):
+            if self._state in ("initializing", "ready"):
+                deadline = time.perf_counter() + cmd.MAX_RESPONSE_S
+                while self._in_flight is not None and self._port is not None and \
+                        time.perf_counter() < deadline:
+                    self._service()
+                    time.sleep(0.001)
+                if self._port is not None:
+                    write_all(self._port, cmd.stop_channel_list_mode(self._next_number()), NAME)
+                    self._port.flush()
+        except (DeviceError, serial.SerialException, OSError, TypeError, AttributeError):
             pass
         finally:
-            with contextlib.suppress(serial.SerialException, OSError):
-                port.close()
+            port, self._port = self._port, None
+            if port is not None:
+                with contextlib.suppress(serial.SerialException, OSError):
+                    port.close()
             self._state = "closed"
+            self._closing = False
 
     # --- the machinery ----------------------------------------------------------------------------------
 
@@ -259,7 +272,7 @@ class RehaStim2Stimulator:
             self._flush(now)
 
     def _flush(self, now: float) -> None:
-        if self._in_flight is not None or now < self._retry_at:
+        if self._in_flight is not None or now < self._retry_at or self._closing:
             return
         if self._applied == self._desired and not self._force_next:
             return
