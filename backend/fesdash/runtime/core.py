@@ -88,6 +88,7 @@ class Station:
         self.estop_without_session: str | None = None
         self.last_record: dict | None = None
         self._limits: dict[str, Any] = {}
+        self.realtime: dict = {}     # what the control process achieved (pinning, scheduler), for status
 
     # ------------------------------------------------------------------------------------ events
     def emit(self, kind: str, reason: str | None = None, t_s: float | None = None, **fields: Any) -> None:
@@ -466,8 +467,10 @@ class Station:
                 self.emit(ev.ESTOP, f"Emergency stop ({source}).", source=source)
             return
         gate.estop(source, self.t_s)
-        if self.procedure is not None and not self.procedure.done:
-            self.procedure.abort(f"Emergency stop ({source}).", self.procedure.partial_result())
+        if self.procedure is not None:
+            if not self.procedure.done:
+                self.procedure.abort(f"Emergency stop ({source}).", self.procedure.partial_result())
+            self._end_procedure(self.t_s)   # the output is zero already: the procedure is over now
 
     def cmd_release_estop(self, user: str) -> dict:
         if not user:
@@ -483,6 +486,11 @@ class Station:
         return self.status()
 
     def cmd_status(self) -> dict:
+        return self.status()
+
+    def cmd_reset_loop_stats(self) -> dict:
+        """Start the loop's lateness statistics afresh (e.g. after start-up, for a benchmark)."""
+        self.stats.reset()
         return self.status()
 
     def shutdown(self) -> None:
@@ -518,7 +526,7 @@ class Station:
             "limits": gate.limits() if gate else dict(self._limits),
             "t_s": round(self.t_s, 6),
             "period_s": self.period_s,
-            "loop": self.stats.to_json(),
+            "loop": {**self.stats.to_json(), "realtime": self.realtime},
             "bus": self.bus.stats(),
         }
 

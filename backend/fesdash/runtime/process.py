@@ -24,12 +24,13 @@ import gc
 import importlib
 import logging
 import os
+import select
 import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection, wait
+from multiprocessing.connection import Connection
 from typing import Any
 
 from fesdash.runtime.bus import SampleBus
@@ -119,6 +120,8 @@ class ControlLoop:
         self._last_status = 0.0
         self._status_key: tuple = ()
         self.realtime: dict = {}
+        self._cmd_fd = cmd_conn.fileno()
+        self._fds = [estop_conn.fileno(), self._cmd_fd]
 
     # -------------------------------------------------------------------------------- channels
     def _take_estops(self) -> None:
@@ -172,13 +175,15 @@ class ControlLoop:
     def io(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for e-stops and commands, and take them (e-stops first)."""
         self._take_estops()
+        # select.select, not multiprocessing.connection.wait: the latter polls in whole milliseconds
+        # (rounded up), which would make every tick up to 1 ms late; select takes microseconds.
         try:
-            ready = wait([self.estop_conn, self.cmd_conn], max(0.0, timeout_s))
-        except OSError:
-            ready = [self.cmd_conn]
+            ready, _, _ = select.select(self._fds, [], [], max(0.0, timeout_s))
+        except (OSError, ValueError):
+            ready = [self._cmd_fd]
         if ready:
             self._take_estops()
-            if self.cmd_conn in ready and self.running:
+            if self._cmd_fd in ready and self.running:
                 self._take_command()
         if not self.in_thread and os.getppid() != self._parent:
             self.stop("the parent process died")
@@ -194,8 +199,6 @@ class ControlLoop:
             self._last_status = now
             self._status_key = key
             status = self.station.status()
-            status["realtime"] = self.realtime
-            status["speed"] = self.config.speed
             self.bus.status(status)
 
     def stop(self, reason: str) -> None:
@@ -211,6 +214,7 @@ class ControlLoop:
             # within 0.1 ms of its deadline instead of the default 5 ms.
             sys.setswitchinterval(SWITCH_INTERVAL_S)
             self.realtime["switch_interval_s"] = SWITCH_INTERVAL_S
+        self.station.realtime = self.realtime
         gc.collect()
         gc.freeze()
         speed0 = self.config.speed == 0

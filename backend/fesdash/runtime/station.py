@@ -198,6 +198,9 @@ class StationClient:
     def release_estop(self, user: str) -> dict:
         return self._command("release_estop", {"user": user})
 
+    def reset_loop_stats(self) -> dict:
+        return self._command("reset_loop_stats", {})
+
     def refresh_status(self) -> dict:
         """A fresh status from the loop (waits for it; ``status()`` does not)."""
         return self._command("status", {})

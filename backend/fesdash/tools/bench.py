@@ -17,6 +17,7 @@ BENCHMARKS: dict[str, str] = {
     "identification": "fesdash.tools.bench_identification",
     "paper": "fesdash.tools.bench_paper",
     "api": "fesdash.tools.bench_api",
+    "loop": "fesdash.tools.bench_loop",
 }
 
 
