@@ -84,6 +84,7 @@ export class LiveStream {
     const last = samples[samples.length - 1].seq ?? msg.seq_last ?? msg.seq;
     if (first === undefined || first === null) return;
     const trial = head.trial_id ?? null;
+    if (trial !== this.lastTrial) this.dropped = 0; // counted per trial, as the screen shows it
     if (this.lastSeq !== null && trial === this.lastTrial && first > this.lastSeq + 1) {
       const missing = first - this.lastSeq - 1;
       this.dropped += missing;

@@ -3,9 +3,11 @@
 No browser can be downloaded here, so Playwright launches ``/usr/bin/chromium``. Without it the tests
 skip with a message, except under ``CI=true``, where they fail (the CI installs it: .ci/ensure-chromium).
 
-The server runs its virtual participant at ``E2E_SPEED`` times real time, so that a whole session (the
-max-voltage test, identification, a step and a sine trial) takes seconds, not minutes, while the live
-plot still has frames to draw. The first admin is made with ``fesdash user create --password-stdin``.
+The server runs its virtual participant at ``FESDASH_VIRTUAL_SPEED`` = ``E2E_SPEED``, by default 0 (as
+fast as the CPU allows, about 100 times real time here), so that a whole session (the max-voltage test,
+identification, a step and a sine trial) takes seconds, not minutes. Speeds between 5 and 20 do not work
+on a loaded 2-core machine: the loop's lateness limit (3 periods) is then 1.5 to 6 ms of wall time, and
+the station rightly faults. The users are made with ``fesdash user create --password-stdin``.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from tests.conftest import REPO_ROOT, free_port
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-E2E_SPEED = float(os.environ.get("FESDASH_E2E_SPEED", "20"))
+E2E_SPEED = float(os.environ.get("FESDASH_E2E_SPEED", "0"))
 ADMIN = ("admin", "correct-horse-battery")
 CLINICIAN = ("clinician", "staple-sensible-cow")
 SCREENSHOTS = REPO_ROOT / "docs" / "screenshots"
@@ -48,15 +50,14 @@ class Server:
         self.data_dir = data_dir
         self.env = env
 
-    def client(self, user: tuple[str, str] = ADMIN) -> httpx.Client:
+    @contextlib.contextmanager
+    def client(self, user: tuple[str, str] = ADMIN) -> Iterator[httpx.Client]:
         """An httpx client logged in as ``user`` (cookie + CSRF header), for checks beside the browser."""
-        c = httpx.Client(base_url=self.base_url, timeout=10)
-        r = c.post("/api/auth/login", json={"username": user[0], "password": user[1]})
-        r.raise_for_status()
-        token = c.cookies.get("fesdash_csrf") or r.json().get("csrf_token")
-        if token:
-            c.headers["X-CSRF-Token"] = token
-        return c
+        with httpx.Client(base_url=self.base_url, timeout=10) as c:
+            r = c.post("/api/auth/login", json={"username": user[0], "password": user[1]})
+            r.raise_for_status()
+            c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+            yield c
 
 
 def _wait_healthy(url: str, proc: subprocess.Popen, log: Path, timeout_s: float = 60) -> None:

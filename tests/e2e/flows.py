@@ -9,8 +9,14 @@ from playwright.sync_api import Page, expect
 
 from tests.e2e.conftest import Server, shot
 
-#: Staircase for the tests: levels 50, 60, ..., 100 held 20 s each (1 s of real time at speed 20).
-MVT = {"start": 50, "step": 10, "step_duration_s": 20}
+#: Staircase for the tests: levels 70, 71, ..., 100 held 60 s each (the longest hold the station allows;
+#: at speed 0 a level lasts a fraction of a second of wall time). The test presses the stop button once
+#: the intensity has reached ``stop_at``; fine steps make the result land close to it whatever the delay.
+#: The session's stimulation-time limit is raised to allow it.
+MVT = {"start": 70, "step": 1, "step_duration_s": 60}
+#: For sessions prepared through the API: 80, 90, 100 held 2 s; the virtual participant stops by itself
+#: above its tolerance of 90.
+MVT_QUICK = {"start": 80, "step": 10, "step_duration_s": 2}
 
 
 def create_participant(page: Page, code: str, screenshots: bool = False) -> int:
@@ -45,12 +51,17 @@ def confirm_checklist(page: Page) -> None:
 
 def tare(page: Page) -> None:
     page.locator("#step-devices").click()
-    expect(page.locator("#sensor-reading")).to_have_text(re.compile(r"-?\d+\.\d+ N"))
+    # (At speed 0 the station ticks only while a procedure runs, so there may be no reading yet.)
+    expect(page.locator("#sensor-reading")).to_have_text(re.compile(r"-?\d+\.\d+ N|no reading yet"))
     page.get_by_role("button", name="Tare the force sensor").click()
-    expect(page.get_by_text("Sensor tared")).to_be_visible()
+    expect(page.get_by_text("Sensor tared: the present force is the new zero.")).to_be_visible()
+    page.get_by_label("Force cap (N)").fill("40")
+    page.get_by_label("Max stimulation time (s)").fill("3600")
+    page.get_by_role("button", name="Save limits").click()
+    expect(page.get_by_text("Limits saved.")).to_be_visible()
 
 
-def max_voltage_test(page: Page, server: Server, stop_at: float = 90.0, screenshots: bool = False) -> float:
+def max_voltage_test(page: Page, server: Server, stop_at: float = 86.0, screenshots: bool = False) -> float:
     """Climb the staircase and press 'Participant asks to stop' once the stimulation reaches ``stop_at``."""
     page.locator("#step-mvt").click()
     page.get_by_text("Staircase settings (optional)").click()
@@ -63,12 +74,12 @@ def max_voltage_test(page: Page, server: Server, stop_at: float = 90.0, screensh
     with server.client() as c:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
-            if c.get("/api/runtime").json().get("intensity", 0) >= stop_at:
+            if station(c)["intensity"] >= stop_at:
                 break
             time.sleep(0.05)
+    stop.click()
     if screenshots:
         shot(page, "06-max-voltage-test")
-    stop.click()
     expect(page.locator("#step-mvt")).to_have_attribute("data-status", "done", timeout=30_000)
     text = page.locator("#mvt-result").inner_text()
     return float(re.search(r"Tolerated maximum for this session: ([\d.]+)", text).group(1))
@@ -100,10 +111,18 @@ def run_trial(page: Page, timeout_ms: int = 120_000) -> int:
     page.locator("#step-tracking").click()
     start = page.get_by_role("button", name="Start trial on the participant")
     expect(start).to_be_enabled()
+    before = page.locator("#tracking-result h3").all_inner_texts()
     start.click()
-    expect(page.locator("#tracking-result h3")).to_contain_text("completed", timeout=timeout_ms)
-    text = page.locator("#tracking-result h3").inner_text()
-    return int(re.search(r"Trial #(\d+)", text).group(1))
+    head = page.locator("#tracking-result h3")
+    if before:  # the previous trial's result goes away first
+        expect(head).not_to_have_text(before[0])
+    expect(head).to_contain_text("completed", timeout=timeout_ms)
+    return int(re.search(r"Trial #(\d+)", head.inner_text()).group(1))
+
+
+def station(c) -> dict:
+    """The station's status (GET /api/runtime's "station")."""
+    return c.get("/api/runtime").json()["station"] or {}
 
 
 def prepare_session_via_api(server: Server, code: str) -> tuple[int, int]:
@@ -117,7 +136,7 @@ def prepare_session_via_api(server: Server, code: str) -> tuple[int, int]:
                                           "virtual_participant": "paper"})
         s.raise_for_status()
         sid = s.json()["id"]
-        r = c.post(f"/api/sessions/{sid}/max-voltage-test", json=MVT)
+        r = c.post(f"/api/sessions/{sid}/max-voltage-test", json=MVT_QUICK)
         r.raise_for_status()
         _wait_trial(c, r.json()["trial_id"])  # the virtual participant asks to stop by itself above 90
         r = c.post(f"/api/sessions/{sid}/identification", json={"mode": "full"})

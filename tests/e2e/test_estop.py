@@ -44,7 +44,7 @@ def test_escape_key_stops_a_trial_within_one_second(page, server):
         trial_id = running[0]["id"]
         # Wait until the muscle is being driven, so that zero is a change.
         deadline = time.monotonic() + 20
-        while c.get("/api/runtime").json()["intensity"] <= 0:
+        while flows.station(c)["intensity"] <= 0:
             assert time.monotonic() < deadline
             time.sleep(0.02)
 
@@ -52,7 +52,7 @@ def test_escape_key_stops_a_trial_within_one_second(page, server):
         page.keyboard.press("Escape")
         expect(state).to_have_attribute("data-state", "estop", timeout=1000)
         expect(state).to_contain_text("E-STOP latched")
-        while c.get("/api/runtime").json()["intensity"] != 0.0:
+        while flows.station(c)["intensity"] != 0.0:
             assert time.monotonic() - pressed < 1.0, "stimulation not at zero within 1 s of the key"
             time.sleep(0.01)
         assert time.monotonic() - pressed < 1.0

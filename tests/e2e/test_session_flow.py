@@ -39,20 +39,29 @@ def test_whole_session_on_the_virtual_participant(page, server, tmp_path):
 
     # The steps after the max-voltage test are locked until it is done.
     expect(page.locator("#step-identification")).to_have_attribute("data-status", "locked")
-    tolerated = flows.max_voltage_test(page, server, stop_at=90, screenshots=True)
-    # Pressed during the level 90 (or the virtual participant stopped by itself at 100): the tolerated
-    # maximum is the last level held whole before the stop.
-    assert tolerated in (80.0, 90.0)
+    tolerated = flows.max_voltage_test(page, server, stop_at=86, screenshots=True)
     with server.client() as c:
         session = c.get(f"/api/sessions/{sid}").json()
-    assert session["tolerated_max"] == tolerated
+        mvt = c.get(f"/api/trials?session_id={sid}&kind=max_voltage_test").json()["items"][0]
+        mvt = c.get(f"/api/trials/{mvt['id']}").json()
+    # Pressed at 86 or a level or two later (or the virtual participant stopped by itself above 90): the
+    # tolerated maximum is the last level held whole before the stop, and the screen shows it.
+    assert 84 <= tolerated <= 90
+    assert session["tolerated_max"] == tolerated == mvt["result"]["tolerated_max"]
+    held = [lv["intensity"] for lv in mvt["result"]["levels"] if lv["held"]]
+    assert max(held) == tolerated
+    assert "participant_stop" in mvt["result"]["ended_by"] or "tolerance" in mvt["result"]["ended_by"]
 
     flows.identify(page, screenshots=True)
     shot(page, "08-identification-result")
     with server.client() as c:
-        model = c.get(f"/api/sessions/{sid}").json()["model"]
-    f_max_text = page.locator("#ident-summary").inner_text()
-    assert f"{model['irc']['f_max']:.2f} N" in f_max_text
+        ident_trial = c.get(f"/api/trials?session_id={sid}&kind=identification").json()["items"][0]
+        report = c.get(f"/api/trials/{ident_trial['id']}").json()["result"]["identification"]
+    summary = page.locator("#ident-summary").inner_text()
+    assert f"{report['irc']['f_max']:.2f} N" in summary and f"{report['tau']:.3f} s" in summary
+    rows = page.locator("#fit-table tbody tr")
+    expect(rows).to_have_count(len(report["irc"]["fit_table"]))
+    expect(rows.nth(report["irc"]["order"] - 1)).to_contain_text("(chosen)")
 
     # Tracking is enabled only after a preview of exactly these settings.
     page.locator("#step-tracking").click()

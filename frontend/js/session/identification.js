@@ -61,9 +61,9 @@ export function create({ sessionId, reload }) {
     await reload();
   }));
 
-  async function showResult(summary, unit) {
-    shownTrial = summary.id;
-    const { trial, ident, model } = await loadIdentification(summary);
+  async function showResult(row, unit) {
+    shownTrial = row.id;
+    const { trial, ident, model } = await loadIdentification(row);
     if (!ident || !ident.irc) {
       message(msg, `Identification trial #${trial.id} has no fitted model.`, "warning");
       return;

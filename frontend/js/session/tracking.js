@@ -41,11 +41,13 @@ export function create({ sessionId, reload, tuning }) {
   const msg = h("p", { class: "msg" });
   const resultBox = h("div", { id: "tracking-result" });
   let shownTrial = null;
+  let pending = null; // the trial just started: its result replaces the last one's
 
   go.addEventListener("click", () => withButton(go, msg, async () => {
-    await api.post(`/sessions/${sessionId}/tracking`, tuning.spec());
     resultBox.replaceChildren();
+    const { trial_id: trialId } = await api.post(`/sessions/${sessionId}/tracking`, tuning.spec());
     shownTrial = null;
+    pending = trialId;
     await reload();
   }));
 
@@ -88,6 +90,7 @@ export function create({ sessionId, reload, tuning }) {
       go.disabled = Boolean(reason);
       message(why, reason, "info");
       const last = s.lastOf("tracking");
+      if (last && pending !== null && last.id < pending) return; // the list has not caught up yet
       if (last && last.status !== "running" && shownTrial !== last.id) showResult(last);
     },
   };
