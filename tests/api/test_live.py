@@ -34,10 +34,10 @@ def test_slow_client_drops_oldest_batches_and_is_told_how_many():
         assert first["dropped"] == 10 and first["seq_first"] == 40  # the 10 oldest went, the newest stayed
         assert first["samples"][0]["force_n"] is None  # NaN is null: valid JSON for the browser
         seqs = [first["seq_first"]]
-        while slow._batches:
+        while slow.pending_batches:
             seqs.append(json.loads(await slow.next_message())["seq_first"])
         assert seqs == [4 * k for k in range(10, total)]
-        assert fast.dropped == 10 and other._batches == deque_empty()
+        assert fast.dropped == 10 and other.pending_batches == 0
         hub.on_event({"kind": "estop", "session_id": None, "trial_id": None, "t_s": 1.0, "reason": "x",
                       "result": {"u": list(range(5000))}})
         await asyncio.sleep(0)
@@ -46,12 +46,6 @@ def test_slow_client_drops_oldest_batches_and_is_told_how_many():
         assert "u" not in event["event"]["result"]
 
     asyncio.run(scenario())
-
-
-def deque_empty():
-    from collections import deque
-
-    return deque(maxlen=CLIENT_QUEUE_BATCHES)
 
 
 @pytest.mark.parametrize(("origin", "host", "extra", "ok"), [
@@ -106,3 +100,32 @@ def test_websocket_streams_every_sequence_number_in_order(api, clinician):
             assert msg["type"] == "samples" and msg["session_id"] == sid and "dropped" not in msg
             seqs.extend(s["seq"] for s in msg["samples"])
         assert seqs == list(range(100))
+
+
+def test_live_stream_of_a_real_trial_has_every_sequence_number_in_order(station_api):
+    station_api.make_user("ann")
+    c = station_api.login("ann")
+    pid = c.post("/api/participants", json={"code": "LIVE"}).json()["id"]
+    sid = c.post("/api/sessions", json={"participant_id": pid}).json()["id"]
+    with c.websocket_connect(f"/api/sessions/{sid}/live", headers={"Origin": "http://testserver"}) as ws:
+        assert ws.receive_json()["type"] == "hello"
+        r = c.post(f"/api/sessions/{sid}/max-voltage-test", json={"start": 50, "step": 20,
+                                                                   "step_duration_s": 0.5})
+        trial_id = str(r.json()["trial_id"])
+        seqs, kinds = [], []
+        for _ in range(10_000):  # bounded: the trial is a few hundred ticks
+            msg = ws.receive_json()
+            if msg["type"] == "samples":
+                assert "dropped" not in msg
+                seqs.extend(s["seq"] for s in msg["samples"] if s["trial_id"] == trial_id)
+            else:
+                kinds.append(msg["event"]["kind"])
+                if msg["event"]["kind"] in ("procedure_finished", "procedure_aborted"):
+                    break
+    assert "procedure_started" in kinds and kinds[-1] == "procedure_finished"
+    assert len(seqs) > 100 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    from .conftest import wait_trial
+
+    assert wait_trial(c, int(trial_id))["status"] == "completed"
+    stored = c.get(f"/api/trials/{trial_id}/samples?format=json").json()["samples"]["seq"]
+    assert stored == seqs  # the stream and the store hold the same records

@@ -1,17 +1,21 @@
 """The WebSocket hub: fans the station's sample batches and events out to the live clients of a session.
 
-``on_samples`` / ``on_event`` are sink methods called from the station client's delivery thread; they hand
-the item to the event loop and return at once. Each batch is encoded to JSON once and shared by every
-client. Each client has a bounded queue: when a slow client falls behind, its oldest batch is dropped (and
+``on_samples`` / ``on_event`` are sink methods called from the station client's delivery thread: there each
+batch is encoded to JSON once (off the event loop) and handed to every client's event loop with
+``call_soon_threadsafe``; they return at once.
+
+Each client has a bounded queue: when a slow client falls behind, its oldest batch is dropped (and
 counted in the next message's ``dropped``), so nobody slows anyone else down and everyone sees the newest
-data (DESIGN.md section 2). Events have their own queue so that a burst of samples cannot push one out.
+data (DESIGN.md section 2). Events keep their place in the order and are never pushed out by samples.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
+import threading
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
@@ -44,31 +48,53 @@ def _slim(value: Any) -> Any:
 
 
 class LiveClient:
-    def __init__(self, session_id: int) -> None:
+    """One WebSocket's queue: batches and events in the order they happened; when more than
+    ``CLIENT_QUEUE_BATCHES`` batches wait, the oldest batch is dropped (events are kept, up to
+    ``CLIENT_QUEUE_EVENTS``)."""
+
+    def __init__(self, session_id: int, loop: asyncio.AbstractEventLoop) -> None:
         self.session_id = session_id
-        self._batches: deque[tuple[str, int]] = deque(maxlen=CLIENT_QUEUE_BATCHES)
-        self._events: deque[str] = deque(maxlen=CLIENT_QUEUE_EVENTS)
+        self.loop = loop
+        self._items: deque[tuple[bool, str]] = deque()  # (is_batch, text)
+        self._batches = 0
         self._ready = asyncio.Event()
         self.dropped = 0
         self.sent = 0
 
-    def push_batch(self, text: str, n_samples: int) -> None:
-        if len(self._batches) == self._batches.maxlen:
-            self.dropped += 1  # deque(maxlen) discards the oldest on append
-        self._batches.append((text, n_samples))
+    @property
+    def pending_batches(self) -> int:
+        return self._batches
+
+    def _drop_oldest(self, batch: bool) -> None:
+        for i, (is_batch, _) in enumerate(self._items):
+            if is_batch == batch:
+                del self._items[i]
+                if batch:
+                    self._batches -= 1
+                    self.dropped += 1
+                return
+
+    def push_batch(self, text: str, n_samples: int = 0) -> None:
+        if self._batches >= CLIENT_QUEUE_BATCHES:
+            self._drop_oldest(batch=True)
+        self._items.append((True, text))
+        self._batches += 1
         self._ready.set()
 
     def push_event(self, text: str) -> None:
-        self._events.append(text)
+        if len(self._items) - self._batches >= CLIENT_QUEUE_EVENTS:
+            self._drop_oldest(batch=False)
+        self._items.append((False, text))
         self._ready.set()
 
     async def next_message(self) -> str:
-        while not self._events and not self._batches:
+        while not self._items:
             self._ready.clear()
             await self._ready.wait()
-        if self._events:
-            return self._events.popleft()
-        text, _ = self._batches.popleft()
+        is_batch, text = self._items.popleft()
+        if not is_batch:
+            return text
+        self._batches -= 1
         self.sent += 1
         if self.dropped:
             # Splice the drop count into the shared text without re-encoding the samples.
@@ -80,67 +106,75 @@ class LiveHub:
     """Sink for the station (``on_samples``, ``on_event``) and registry of live clients per session."""
 
     def __init__(self) -> None:
-        self._loop: asyncio.AbstractEventLoop | None = None
         self._clients: dict[int, set[LiveClient]] = {}
+        self._lock = threading.Lock()
         self.batches_in = 0
 
-    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
-        self._loop = loop
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:  # kept for the app's lifespan; clients bind
+        return None
 
     def unbind(self) -> None:
-        self._loop = None
+        with self._lock:
+            self._clients.clear()
 
     def subscribe(self, session_id: int) -> LiveClient:
-        client = LiveClient(session_id)
-        self._clients.setdefault(session_id, set()).add(client)
+        """A client on the calling coroutine's event loop."""
+        client = LiveClient(session_id, asyncio.get_running_loop())
+        with self._lock:
+            self._clients.setdefault(session_id, set()).add(client)
         return client
 
     def unsubscribe(self, client: LiveClient) -> None:
-        clients = self._clients.get(client.session_id)
-        if clients is not None:
-            clients.discard(client)
-            if not clients:
-                del self._clients[client.session_id]
+        with self._lock:
+            clients = self._clients.get(client.session_id)
+            if clients is not None:
+                clients.discard(client)
+                if not clients:
+                    del self._clients[client.session_id]
 
     @property
     def client_count(self) -> int:
-        return sum(len(c) for c in self._clients.values())
+        with self._lock:
+            return sum(len(c) for c in self._clients.values())
 
-    # -- sink interface: any thread ------------------------------------------------------------------
+    def _targets(self, session_id: int | None) -> list[LiveClient]:
+        with self._lock:
+            if session_id is None:  # station-wide events (e-stop without a session) go to everyone
+                return [c for cs in self._clients.values() for c in cs]
+            return list(self._clients.get(session_id, ()))
+
+    # -- sink interface: called from the station client's delivery thread ------------------------------
     def on_samples(self, batch: list[Mapping[str, Any]]) -> None:
-        loop = self._loop
-        if loop is not None and self._clients:
-            loop.call_soon_threadsafe(self._dispatch_samples, batch)
-
-    def on_event(self, event: Mapping[str, Any]) -> None:
-        loop = self._loop
-        if loop is not None and self._clients:
-            loop.call_soon_threadsafe(self._dispatch_event, event)
-
-    # -- on the event loop ---------------------------------------------------------------------------
-    def _dispatch_samples(self, batch: list[Mapping[str, Any]]) -> None:
+        if not self._clients:
+            return
         self.batches_in += 1
         by_session: dict[int, list[Mapping[str, Any]]] = {}
         for record in batch:
             sid = record.get("session_id")
-            if sid is not None and int(sid) in self._clients:
+            if sid is not None:
                 by_session.setdefault(int(sid), []).append(record)
         for sid, records in by_session.items():
+            targets = self._targets(sid)
+            if not targets:
+                continue
             text = json.dumps({"type": "samples", "session_id": sid, "seq_first": int(records[0]["seq"]),
                                "seq_last": int(records[-1]["seq"]), "samples": jsonable(records)},
                               allow_nan=False)
-            for client in list(self._clients.get(sid, ())):
-                client.push_batch(text, len(records))
+            for client in targets:
+                _call(client, client.push_batch, text, len(records))
 
-    def dispatch_event_now(self, event: Mapping[str, Any]) -> None:
-        self._dispatch_event(event)
-
-    def _dispatch_event(self, event: Mapping[str, Any]) -> None:
+    def on_event(self, event: Mapping[str, Any]) -> None:
+        if not self._clients:
+            return
         sid = event.get("session_id")
-        targets = self._clients.get(int(sid), set()) if sid is not None else \
-            {c for cs in self._clients.values() for c in cs}  # station-wide events (e-stop) go to all
+        targets = self._targets(int(sid) if sid is not None else None)
         if not targets:
             return
         text = json.dumps({"type": "event", "event": jsonable(_slim(event))}, allow_nan=False)
-        for client in list(targets):
-            client.push_event(text)
+        for client in targets:
+            _call(client, client.push_event, text)
+
+
+def _call(client: LiveClient, fn: Any, *args: Any) -> None:
+    with contextlib.suppress(RuntimeError):  # the client's loop has closed: it is going away
+        client.loop.call_soon_threadsafe(fn, *args)
