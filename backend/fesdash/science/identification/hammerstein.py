@@ -50,25 +50,46 @@ def filtered_basis(u: np.ndarray, shape: IrcShape, lad: Lad, period_s: float) ->
 
 
 @dataclass(frozen=True, slots=True)
+class FitRows:
+    """The rows fitted: the first ``n`` samples (the rest is held out), each weighted by ``sqrt_w**2``
+    (None: all alike). Weights are the inverse of the force's noise variance, which the input disturbance
+    makes far larger while stimulating than at rest (see ``noise.py``)."""
+
+    n: int
+    sqrt_w: np.ndarray | None = None
+
+    @property
+    def slice(self) -> slice:
+        return slice(0, self.n)
+
+
+@dataclass(frozen=True, slots=True)
 class LinearFit:
     coefficients: np.ndarray  # a_1..a_q
-    residual: np.ndarray      # on the rows fitted
-    sse: float
+    residual: np.ndarray      # on the rows fitted, weighted
+    sse: float                # weighted sum of squares (what the fits minimise)
+    sse_unweighted: float     # plain sum of squares (Table 1's figures)
 
 
-def solve(filtered: np.ndarray, delay_samples: int, y: np.ndarray, rows: slice) -> LinearFit:
-    """Least squares of ``y[rows]`` (``rows`` = ``slice(0, n)``, the fitted prefix) on the filtered basis
-    delayed by ``delay_samples``; views, no copies (the output-error loop calls this thousands of times)."""
-    if rows.start not in (None, 0) or rows.step not in (None, 1):
-        raise ValueError("rows: the fitted rows are a prefix, slice(0, n)")
-    n = min(rows.stop, y.size)
+def solve(filtered: np.ndarray, delay_samples: int, y: np.ndarray, rows: FitRows) -> LinearFit:
+    """Weighted least squares of the fitted rows of ``y`` on the filtered basis delayed by
+    ``delay_samples``; views, no copies (the output-error loop calls this thousands of times)."""
+    n = min(rows.n, y.size)
     d = min(max(int(delay_samples), 0), n)
     a = filtered[:, : n - d]
-    coef = normal_equations(a, y[d:n])
     r = np.empty(n)
     r[:d] = y[:d]  # before the delay has passed, the model says rest
+    if rows.sqrt_w is None:
+        coef = normal_equations(a, y[d:n])
+        r[d:] = y[d:n] - coef @ a
+        sse = float(r @ r)
+        return LinearFit(coef, r, sse, sse)
+    s = rows.sqrt_w[:n]
+    coef = normal_equations(a * s[d:], y[d:n] * s[d:])
     r[d:] = y[d:n] - coef @ a
-    return LinearFit(coef, r, float(r @ r))
+    plain = float(r @ r)
+    r *= s
+    return LinearFit(coef, r, float(r @ r), plain)
 
 
 def normal_equations(a: np.ndarray, y: np.ndarray) -> np.ndarray:

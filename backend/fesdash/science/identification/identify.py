@@ -14,12 +14,14 @@ each tick before writing that tick's command pair ``u[k]`` with the force at the
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from fesdash.science.identification.hammerstein import filtered_basis, to_irc
-from fesdash.science.identification.irc_fit import MAX_ORDER, fit_irc_order, fit_table, select_order
+from fesdash.science.identification.hammerstein import FitRows, IrcShape, filtered_basis, solve, to_irc
+from fesdash.science.identification.irc_fit import MAX_ORDER, IrcFit, fit_irc_order, fit_table, select_order
 from fesdash.science.identification.lad_fit import arx_initial_guess, refine_output_error
+from fesdash.science.identification.noise import noise_sqrt_weights
 from fesdash.science.identification.result import IdentificationResult
 from fesdash.science.identification.tau import (
     DelayProfile,
@@ -88,42 +90,42 @@ def _finish(u, y, h, n_train, model: HammersteinModel, fits, chosen, paper_rule,
 
 def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_fraction: float = 0.2,
              max_tau_s: float = 0.4, max_order: int = MAX_ORDER, fit_order: int = 4,
-             onset_rise_s: float = 0.4) -> IdentificationResult:
+             onset_rise_s: float = 0.4, weighted: bool = True) -> IdentificationResult:
     """Full identification: LAD, tau and IRC from one experiment (e.g. ``identification_experiment``).
 
     The delay is chosen on the *profile* of the output error: for each candidate delay the LAD and the IRC
     are fitted (output error, warm-started from the neighbouring delay), and the delay with the smallest
     error wins (MATH.md section 2). Fitting the LAD at one delay and then the delay at that LAD instead
-    creeps along the valley where a longer delay trades against a faster LAD. Where the input has steps
-    from rest, the delay is then refined on the rises just after their onsets (``tau.onset_delay``), which
-    the input disturbance has not yet had time to blur, and LAD and IRC are refitted at that delay.
+    creeps along the valley where a longer delay trades against a faster LAD. With ``weighted``, a second
+    pass weights each sample by the inverse of the force's noise variance, estimated from the first pass
+    (``noise.py``: the input disturbance is there only while stimulating). Where the input has steps
+    from rest, the delay is finally refined on the rises just after their onsets (``tau.onset_delay``),
+    which the disturbance has not yet had time to blur, and LAD and IRC are refitted at that delay.
     """
     t0 = time.perf_counter()
     u, y, h, u_top, n_train = _prepare(u, force_n, period_s, alignment, validation_fraction)
-    rows = slice(0, n_train)
     max_delay = int(round(check_number(max_tau_s, "max_tau_s", positive=True) / h))
+    coarse = max(1, int(round(0.05 / h)))
+    plain = FitRows(n_train)
     guess = arx_initial_guess(u, y, n_train, h, u_top)
     d0 = min(max_delay, int(round(guess.block_delay_s / h)))
-    start = fit_irc_order(u, y, rows, guess.lad, d0, h, fit_order, guess.t_min, u_top)
-    profile = DelayProfile(u, y, rows, h, u_top, guess.lad, start.shape)
-    d = profile.search(max_delay, coarse=max(1, int(round(0.05 / h))))
-    # the flat top and the dead zone at the chosen delay, globally, then output error again
-    oe = profile.results[d]
-    shape = fit_irc_order(u, y, rows, oe.lad, d, h, fit_order, oe.shape.t_min, u_top).shape
-    oe = refine_output_error(u, y, rows, h, d, shape, oe.lad, u_top)
-    fits = fit_table(u, y, rows, oe.lad, d, h, oe.shape.t_min, u_top, max_order)
-    chosen = select_order(fits)
-    lad = oe.lad
-    if chosen.shape.order != fit_order:
-        oe = refine_output_error(u, y, rows, h, d, chosen.shape, lad, u_top)
-        lad = oe.lad
-        fits = fit_table(u, y, rows, lad, d, h, oe.shape.t_min, u_top, max_order)
-        chosen = next(f for f in fits if f.shape.order == chosen.shape.order)
+    start = fit_irc_order(u, y, plain, guess.lad, d0, h, fit_order, guess.t_min, u_top)
+    fit = _pass(u, y, plain, h, u_top, guess.lad, start.shape, max_delay, coarse, None, fit_order, max_order)
+    rows = plain
+    sqrt_w = None
+    if weighted:
+        residual = solve(filtered_basis(u, fit.chosen.shape, fit.lad, h), fit.d, y, plain).residual
+        sqrt_w = noise_sqrt_weights(u, residual, fit.lad, fit.chosen.shape, fit.chosen.coefficients, fit.d, h)
+        if sqrt_w is not None:
+            rows = FitRows(n_train, sqrt_w)
+            fit = _pass(u, y, rows, h, u_top, fit.lad, fit.chosen.shape, max_delay, coarse, fit.d,
+                        fit.chosen.shape.order, max_order)
+    lad, chosen, fits, d = fit.lad, fit.chosen, fit.fits, fit.d
+    d_profile = d
     # sub-sample delay from the profile's parabola (its neighbours at the chosen order)
     errors = {k: refine_output_error(u, y, rows, h, k, chosen.shape, lad, u_top).sse
               for k in (d - 1, d + 1) if 0 <= k <= max_delay}
     d_frac = subsample_minimum(d, errors.get(d - 1), chosen.sse, errors.get(d + 1))
-    d_profile = d
     # windows from each onset to the rise's first ``onset_rise_s`` after the delay (the profile's + 50 ms)
     windows = onset_windows(u, h, min(max_delay, d + int(round(0.05 / h))), n_train, rise_s=onset_rise_s)
     if windows:
@@ -142,10 +144,40 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
         d_frac = d_on_frac if d_on == d else float(d)
     model = HammersteinModel(to_irc(chosen.coefficients, chosen.shape), lad, d_frac * h)
     details = {"tau_profile_s": d_profile * h, "tau_onset_s": d_frac * h if windows else None,
-               "delays_tried": len(profile.results), "nfev": profile.nfev,
+               "weighted": sqrt_w is not None, "delays_tried": fit.delays_tried,
                "arx_fallback": guess.used_fallback, "arx_lad": guess.lad.to_json()}
     return _finish(u, y, h, n_train, model, fits, chosen, tau_paper_rule(u, y, h), "full", t0,
                    initial_lad=guess.lad, details=details)
+
+
+@dataclass(frozen=True)
+class _PassResult:
+    lad: Lad
+    chosen: IrcFit
+    fits: list
+    d: int
+    delays_tried: int
+
+
+def _pass(u, y, rows: FitRows, h: float, u_top: float, lad: Lad, shape: IrcShape, max_delay: int,
+          coarse: int, around: int | None, fit_order: int, max_order: int) -> _PassResult:
+    """One fitting pass: the delay profile (all delays, or near ``around``), the dead zone and flat top
+    at the chosen delay, output error, Table 1 and the order rule (refitting at the chosen order)."""
+    profile = DelayProfile(u, y, rows, h, u_top, lad, IrcShape(shape.t_min, shape.clamp, shape.scale,
+                                                               fit_order))
+    d = profile.search(max_delay, coarse, around=around)
+    oe = profile.results[d]
+    shape = fit_irc_order(u, y, rows, oe.lad, d, h, fit_order, oe.shape.t_min, u_top).shape
+    oe = refine_output_error(u, y, rows, h, d, shape, oe.lad, u_top)
+    fits = fit_table(u, y, rows, oe.lad, d, h, oe.shape.t_min, u_top, max_order)
+    chosen = select_order(fits)
+    lad = oe.lad
+    if chosen.shape.order != fit_order:
+        oe = refine_output_error(u, y, rows, h, d, chosen.shape, lad, u_top)
+        lad = oe.lad
+        fits = fit_table(u, y, rows, lad, d, h, oe.shape.t_min, u_top, max_order)
+        chosen = next(f for f in fits if f.shape.order == chosen.shape.order)
+    return _PassResult(lad, chosen, fits, d, len(profile.results))
 
 
 def identify_irc(u, force_n, period_s: float, lad: Lad, tau_s: float, *, alignment: str = "end",
@@ -156,7 +188,7 @@ def identify_irc(u, force_n, period_s: float, lad: Lad, tau_s: float, *, alignme
     if not isinstance(lad, Lad):
         raise ValueError("lad: expected a Lad (the participant's stored LAD)")
     tau = check_number(tau_s, "tau", non_negative=True)
-    rows = slice(0, n_train)
+    rows = FitRows(n_train)
     d = int(round(tau / h))
     fits = fit_table(u, y, rows, lad, d, h, None, u_top, max_order)
     chosen = select_order(fits)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from fesdash.science.identification.hammerstein import IrcShape, filtered_basis, peak_clamp, solve
+from fesdash.science.identification.hammerstein import FitRows, IrcShape, filtered_basis, peak_clamp, solve
 from fesdash.science.lad import Lad
 
 #: order-selection rule: the smallest order whose RMSE is within this fraction of the best order's RMSE.
@@ -52,14 +52,14 @@ def table_row(order: int, sse: float, y_rows: np.ndarray) -> FitRow:
     return FitRow(order, r2, adj, float(np.sqrt(sse / n)))
 
 
-def sse_for(u: np.ndarray, y: np.ndarray, rows: slice, lad: Lad, d: int, period_s: float,
+def sse_for(u: np.ndarray, y: np.ndarray, rows: FitRows, lad: Lad, d: int, period_s: float,
             shape: IrcShape) -> tuple[float, np.ndarray]:
     fit = solve(filtered_basis(u, shape, lad, period_s), d, y, rows)
     return fit.sse, fit.coefficients
 
 
-def fit_irc_order(u: np.ndarray, y: np.ndarray, rows: slice, lad: Lad, d: int, period_s: float,
-                  order: int, t_min_start: float | None, u_top: float, *, coarse: int = 16) -> IrcFit:
+def fit_irc_order(u: np.ndarray, y: np.ndarray, rows: FitRows, lad: Lad, d: int, period_s: float,
+                  order: int, t_min_start: float | None, u_top: float, *, coarse: int = 10) -> IrcFit:
     """The order-``order`` IRC with the best dead zone, LAD and delay fixed.
 
     The dead zone is searched globally first (a coarse grid over ``[0, 0.6 u_top]``, plus the starting
@@ -90,11 +90,11 @@ def fit_irc_order(u: np.ndarray, y: np.ndarray, rows: slice, lad: Lad, d: int, p
             break
         clamp = new_clamp
     shape = IrcShape(t_min, clamp, max(clamp, 1.0), order)
-    sse, coef = sse_for(u, y, rows, lad, d, period_s, shape)
-    return IrcFit(shape, coef, sse, table_row(order, sse, y[rows]))
+    fit = solve(filtered_basis(u, shape, lad, period_s), d, y, rows)
+    return IrcFit(shape, fit.coefficients, fit.sse, table_row(order, fit.sse_unweighted, y[rows.slice]))
 
 
-def fit_table(u: np.ndarray, y: np.ndarray, rows: slice, lad: Lad, d: int, period_s: float,
+def fit_table(u: np.ndarray, y: np.ndarray, rows: FitRows, lad: Lad, d: int, period_s: float,
               t_min_start: float | None, u_top: float, max_order: int = MAX_ORDER) -> list[IrcFit]:
     """Fits of order 1..max_order (Table 1), each from the same starting dead zone."""
     return [fit_irc_order(u, y, rows, lad, d, period_s, q, t_min_start, u_top)

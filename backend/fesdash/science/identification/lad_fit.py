@@ -22,7 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fesdash.science.identification.hammerstein import IrcShape, filtered_basis, normal_equations, solve
+from fesdash.science.identification.hammerstein import (
+    FitRows,
+    IrcShape,
+    filtered_basis,
+    normal_equations,
+    solve,
+)
 from fesdash.science.lad import Lad
 
 #: used when the ARX poles make no physical sense (unstable, oscillating z < 0): poles at -1 rad/s.
@@ -102,7 +108,7 @@ class OutputErrorFit:
     nfev: int
 
 
-def refine_output_error(u: np.ndarray, y: np.ndarray, rows: slice, period_s: float, d: int,
+def refine_output_error(u: np.ndarray, y: np.ndarray, rows: FitRows, period_s: float, d: int,
                         shape: IrcShape, lad: Lad, u_top: float, *, max_iterations: int = 40,
                         rtol: float = 1e-9) -> OutputErrorFit:
     """Minimise the simulated force's residual over (ln a1, ln a0, t_min), IRC coefficients by projection.

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fesdash.science.identification.hammerstein import IrcShape
+from fesdash.science.identification.hammerstein import FitRows, IrcShape
 from fesdash.science.identification.lad_fit import OutputErrorFit, refine_output_error
 from fesdash.science.lad import Lad
 
@@ -73,7 +73,7 @@ class DelayProfile:
     alternating "LAD at this delay, delay at this LAD", avoids creeping along the valley where a longer
     delay trades against a faster LAD."""
 
-    def __init__(self, u: np.ndarray, y: np.ndarray, rows: slice, period_s: float, u_top: float,
+    def __init__(self, u: np.ndarray, y: np.ndarray, rows: FitRows, period_s: float, u_top: float,
                  lad: Lad, shape: IrcShape) -> None:
         self.u, self.y, self.rows, self.h, self.u_top = u, y, rows, period_s, u_top
         self.start = (lad, shape)
@@ -93,12 +93,16 @@ class DelayProfile:
             self.results[d] = oe
         return self.results[d]
 
-    def search(self, max_delay: int, coarse: int) -> int:
-        """A coarse grid over ``0..max_delay``, then an integer ternary search around its best point (the
-        profile is unimodal near its minimum)."""
-        for d in range(0, max_delay + 1, coarse):
-            self.at(d)
-        best = min(self.results, key=lambda k: self.results[k].sse)
+    def search(self, max_delay: int, coarse: int, around: int | None = None) -> int:
+        """A coarse grid over ``0..max_delay`` (or just ``around``), then an integer ternary search around
+        its best point (the profile is unimodal near its minimum)."""
+        if around is None:
+            for d in range(0, max_delay + 1, coarse):
+                self.at(d)
+            best = min(self.results, key=lambda k: self.results[k].sse)
+        else:
+            best = int(np.clip(around, 0, max_delay))
+            self.at(best)
         lo, hi = max(0, best - coarse + 1), min(max_delay, best + coarse - 1)
         while hi - lo > 3:
             m1 = lo + (hi - lo) // 3
@@ -124,34 +128,47 @@ def subsample_minimum(d: int, e_minus: float | None, e_0: float, e_plus: float |
 
 
 def onset_windows(u: np.ndarray, period_s: float, max_delay: int, rows_limit: int,
-                  rise_s: float = 0.6) -> list[np.ndarray]:
-    """Row indices, per step from rest, of the first ``max_delay`` samples + ``rise_s`` after its onset
-    (within the fitted rows)."""
+                  rise_s: float = 0.6) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per step from rest (within the fitted rows): the row indices of its first ``max_delay`` samples +
+    ``rise_s`` after onset (the rise), and those of the rest of the step (the hold)."""
     span = max_delay + int(round(rise_s / period_s))
-    return [np.arange(k, min(end, k + span, rows_limit)) for k, end in step_onsets(u, period_s)
-            if k + span <= rows_limit]
+    out = []
+    for k, end in step_onsets(u, period_s):
+        stop = min(end, rows_limit)
+        if k + span < stop:
+            out.append((np.arange(k, k + span), np.arange(k + span, stop)))
+    return out
 
 
-def onset_delay(prediction: np.ndarray, y: np.ndarray, windows: list[np.ndarray],
-                max_delay: int) -> tuple[int, float, np.ndarray]:
+def onset_delay(prediction: np.ndarray, y: np.ndarray, windows: list[tuple[np.ndarray, np.ndarray]],
+                max_delay: int, noise_floor: float = 1e-4) -> tuple[int, float, np.ndarray]:
     """The delay that best fits the fitted model's rise to the measured one just after the steps from rest.
 
-    ``prediction`` is the fitted model's force without delay. Each window gets its own gain, so that the
-    *timing* of the rise is fitted, not its size: there the force has just left rest and the input
+    ``prediction`` is the fitted model's force without delay. Each rise gets its own gain, so that the
+    *timing* of the rise is fitted, not its size, and its own weight, the inverse of the residual variance
+    over the rest of that step: the input disturbance blurs a step on the steep part of the recruitment
+    curve far more than one near its top. Just after onset the force has just left rest and the
     disturbance (which acts only while stimulation is on) has had little time to build up, whereas over
     the whole record its slow wander biases the LAD by a few percent, and the delay of a whole-record fit
-    trades against that. Returns (delay, sub-sample delay, errors per delay).
+    trades against that. Returns (delay, sub-sample delay, weighted errors per delay).
     """
+    weights = []
+    for _, hold in windows:
+        d0 = max_delay // 2
+        p = prediction[hold - d0]
+        g = float(p @ y[hold]) / max(float(p @ p), 1e-300)
+        r = y[hold] - g * p
+        weights.append(1.0 / max(float(np.var(r)), noise_floor))
     errors = np.empty(max_delay + 1)
     for d in range(max_delay + 1):
         total = 0.0
-        for w in windows:
+        for (w, _), weight in zip(windows, weights, strict=True):
             p = prediction[w - d] * (w >= d)
             yw = y[w]
             pp = float(p @ p)
             g = float(p @ yw) / pp if pp > 0 else 0.0
             r = yw - g * p
-            total += float(r @ r)
+            total += weight * float(r @ r)
         errors[d] = total
     d = int(np.argmin(errors))
     e_m = errors[d - 1] if d > 0 else None
