@@ -1,0 +1,2 @@
+"""The ASCII line protocol of self-built devices (``docs/hardware.md``): ``lines`` (the format),
+``stimulator`` (commands with leases), ``sensor`` (timestamped three-axis samples, calibration, checks)."""
