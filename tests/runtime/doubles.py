@@ -112,3 +112,32 @@ class ListSink:
 
     def kinds(self) -> list[str]:
         return [e["kind"] for e in self.events]
+
+
+class LoggingStimulator(RecordingStimulator):
+    """Appends ``monotonic_s value`` to the file named by ``RUNTIME_TEST_STIM_LOG`` on every write and
+    stop, so that a test in another process can see what the control process did to the device."""
+
+    def __init__(self, path: str, maximum: float = 100.0) -> None:
+        super().__init__(maximum)
+        self._log = open(path, "a", buffering=1)  # noqa: SIM115 (open for the device's lifetime)
+
+    def _note(self, value: float) -> None:
+        import time
+        self._log.write(f"{time.monotonic():.6f} {value}\n")
+
+    def write(self, intensity: float) -> None:
+        super().write(intensity)
+        self._note(intensity)
+
+    def stop(self) -> None:
+        super().stop()
+        self._note(0.0)
+
+
+class LoggingOpener(DoubleOpener):
+    def __call__(self, device, participant, clock, period_s):
+        import os
+        self.last = DeviceSet(LoggingStimulator(os.environ["RUNTIME_TEST_STIM_LOG"]), ScriptedSensor(clock, period_s),
+                              Button(), True)
+        return self.last

@@ -145,16 +145,19 @@ class Station:
             flags |= ev.FLAG_STALE
         if problem is None:
             problem = self._device_errors(dev)
+        persistent = problem  # a late tick is a moment, not a state of the inputs: it refuses no start
         if problem is None and lateness_s > LATE_TICK_PERIODS * self.wall_period_s:
             problem = (f"The control loop ran {lateness_s * 1000:.1f} ms late (more than "
                        f"{LATE_TICK_PERIODS} periods).")
         latest = monitor.latest
         force = latest.force_n if latest is not None and math.isfinite(latest.force_n) else math.nan
-        if problem is None and gate.force_cap_n is not None and force > gate.force_cap_n:
-            problem = f"The force of {force:.1f} N is above the force cap of {gate.force_cap_n:g} N."
+        if gate.force_cap_n is not None and force > gate.force_cap_n:
+            persistent = persistent or (f"The force of {force:.1f} N is above the force cap of "
+                                        f"{gate.force_cap_n:g} N.")
+            problem = problem or persistent
         if problem is not None and self.armed:
             self._fault(problem, t)
-        self.input_problem = problem
+        self.input_problem = persistent
 
         # 2. The participant's own stop (acted on when it is pressed, not while it is held).
         if dev.button is not None:

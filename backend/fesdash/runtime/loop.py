@@ -96,8 +96,8 @@ class DeadlinePacer:
     def wait(self, io: Callable[[float], None]) -> tuple[int, float, bool]:
         perf = time.perf_counter
         self.k += 1
-        deadline = self.t0 + self.k * self.wall_period_s
         while True:
+            deadline = self.t0 + self.k * self.wall_period_s   # anew each time: ``io`` may resync
             remaining = deadline - perf()
             if remaining <= self.spin_s:
                 break

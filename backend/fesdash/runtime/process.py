@@ -114,6 +114,7 @@ class ControlLoop:
         self.station = Station(config.period_s, self.bus, resolve_opener(config), wall_period_s=wall,
                                slew_per_s=config.slew_per_s, ramp_down_s=config.ramp_down_s)
         self.pacer = make_pacer(config.period_s, config.speed)
+        _preload()
         self.running = True
         self.exit_reason = ""
         self._parent = os.getppid()
@@ -245,6 +246,16 @@ class ControlLoop:
             self.station.emit("shutdown", f"The control process stopped: {self.exit_reason}.")
         self._push_status(force=True)
         self.bus.close(timeout_s=2.0)
+
+
+def _preload() -> None:
+    """Import what the procedures need before the loop starts, so that no command pays for an import."""
+    import fesdash.runtime.procedures.identification  # noqa: F401
+    import fesdash.runtime.procedures.tracking  # noqa: F401
+    import fesdash.science.controllers  # noqa: F401
+    import fesdash.science.identification  # noqa: F401
+    import fesdash.science.metrics  # noqa: F401
+    import fesdash.science.references  # noqa: F401
 
 
 def control_main(config: ControlConfig, cmd_conn: Connection, estop_conn: Connection, data_conn: Connection,
