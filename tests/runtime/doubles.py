@@ -138,6 +138,6 @@ class LoggingStimulator(RecordingStimulator):
 class LoggingOpener(DoubleOpener):
     def __call__(self, device, participant, clock, period_s):
         import os
-        self.last = DeviceSet(LoggingStimulator(os.environ["RUNTIME_TEST_STIM_LOG"]), ScriptedSensor(clock, period_s),
-                              Button(), True)
+        stim = LoggingStimulator(os.environ["RUNTIME_TEST_STIM_LOG"])
+        self.last = DeviceSet(stim, ScriptedSensor(clock, period_s), Button(), True)
         return self.last

@@ -11,8 +11,9 @@ from fesdash.runtime.station import StationClient
 
 
 def main() -> None:
-    client = StationClient(ControlConfig(period_s=0.01, speed=1.0, opener="tests.runtime.doubles:LoggingOpener",
-                                         realtime=False)).start()
+    config = ControlConfig(period_s=0.01, speed=1.0, opener="tests.runtime.doubles:LoggingOpener",
+                           realtime=False)
+    client = StationClient(config).start()
     client.open_session("s", "virtual")
     client.start_max_voltage_test("t", start=20.0, step=5.0, step_duration_s=5.0)
     deadline = time.monotonic() + 10
