@@ -17,7 +17,9 @@ from tests.e2e.samples import records
 pytestmark = pytest.mark.e2e
 
 
-def _start_long_trial(page, duration_s: float = 100) -> None:
+def _start_long_trial(page, duration_s: float = 600) -> None:
+    """The longest trial (600 s of virtual time, a few seconds of wall time at speed 0); its preview
+    covers the first 120 s."""
     page.locator("#step-tuning").click()
     page.get_by_role("button", name="step 10 N", exact=True).click()
     page.get_by_label("Duration (s)").fill(f"{duration_s:g}")
@@ -48,6 +50,18 @@ def test_escape_key_stops_a_trial_within_one_second(page, server):
             assert time.monotonic() < deadline
             time.sleep(0.02)
 
+        # Time, in the page, from the key to the state bar showing E-STOP.
+        page.evaluate("""() => {
+          window.__estopTimes = {};
+          window.addEventListener('keydown', () => { window.__estopTimes.key = performance.now(); },
+                                  {capture: true, once: true});
+          const el = document.getElementById('station-state');
+          new MutationObserver(() => {
+            if (el.dataset.state === 'estop' && !window.__estopTimes.shown) {
+              window.__estopTimes.shown = performance.now();
+            }
+          }).observe(el, {attributes: true});
+        }""")
         pressed = time.monotonic()
         page.keyboard.press("Escape")
         expect(state).to_have_attribute("data-state", "estop", timeout=1000)
@@ -55,7 +69,12 @@ def test_escape_key_stops_a_trial_within_one_second(page, server):
         while flows.station(c)["intensity"] != 0.0:
             assert time.monotonic() - pressed < 1.0, "stimulation not at zero within 1 s of the key"
             time.sleep(0.01)
-        assert time.monotonic() - pressed < 1.0
+        zero_s = time.monotonic() - pressed
+        assert zero_s < 1.0
+        times = page.evaluate("window.__estopTimes")
+        assert 0 <= times["shown"] - times["key"] < 1000, times
+        print(f"e-stop key: E-STOP on screen after {times['shown'] - times['key']:.0f} ms, "
+              f"stimulation at zero (GET /api/runtime) within {zero_s * 1000:.0f} ms")
         shot(page, "14-estop-latched")
 
         trial = flows.wait_trial(server, trial_id, timeout_s=20)
@@ -65,8 +84,11 @@ def test_escape_key_stops_a_trial_within_one_second(page, server):
         assert "estop" in kinds
         samples = records(c.get(f"/api/trials/{trial_id}/samples?format=json").json())
         assert len(samples) == trial["sample_count"]
+        # The trial was stimulating when it was stopped; its samples are kept up to the e-stop.
         assert max(s["stimulation"] for s in samples) > 0
-        assert samples[-1]["stimulation"] == 0.0
+        estop_t = next(e["t_s"] for e in c.get(f"/api/trials/{trial_id}").json()["events"]
+                       if e["kind"] == "estop")
+        assert samples[-1]["t_s"] <= estop_t + 0.011
 
         # Nothing may start while the e-stop is latched; the screen says so and the buttons are off.
         page.locator("#step-tracking").click()

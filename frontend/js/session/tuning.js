@@ -9,6 +9,8 @@ import { toRecords } from "../samples.js";
 import { field, fmt, h, message, withButton } from "../dom.js";
 import { metricsTable } from "../metrics.js";
 
+const PREVIEW_MAX_S = 120;
+
 export const CONTROLLERS = [
   ["hybrid-adrc", "hybrid ADRC (tuned default)"],
   ["hybrid-adrc-paper", "hybrid ADRC, the paper's values"],
@@ -81,15 +83,17 @@ export function create({ sessionId, onChange }) {
   go.addEventListener("click", () => withButton(go, msg, async () => {
     const s = spec();
     message(msg, "Simulating…", "info");
-    // The preview runs on this session's identified model, the one the station designs the controller for.
-    const result = await api.post("/simulate", { ...s, session_id: sessionId });
+    // The preview runs on this session's identified model, the one the station designs the controller for,
+    // over at most the first PREVIEW_MAX_S of the trial (the server's limit for a simulation).
+    const previewS = Math.min(s.duration_s, PREVIEW_MAX_S);
+    const result = await api.post("/simulate", { ...s, duration_s: previewS, session_id: sessionId });
     const samples = toRecords(result.samples || result.run || result.trial || result);
     const fMax = modelFmax(model) || finiteMax(samples.map((x) => x.force_n), 30);
     plotly().react(plotEl, trialTraces(samples), trialLayout({
       forceMax: Math.max(fMax, s.reference.amplitude) * 1.15,
       stimMax: finiteMax(samples.map((x) => x.stimulation), 1) * 1.1,
-      xRange: [0, s.duration_s], title: `Preview on the identified model: ${s.controller}, ` +
-        describeReference(s.reference) }), CONFIG);
+      xRange: [0, previewS], title: `Preview on the identified model: ${s.controller}, ` +
+        describeReference(s.reference) + (previewS < s.duration_s ? ` (first ${previewS} s)` : "") }), CONFIG);
     metricsBox.replaceChildren(metricsTable(result.metrics, "Simulated statistics"));
     previewed = keyOf(s);
     message(msg, "Preview done. If it looks right, run the trial on the participant below.", "ok");
