@@ -68,8 +68,9 @@ class Station:
 
     def __init__(self, period_s: float, bus: SampleBus, opener: DeviceOpener,
                  clock: ManualClock | None = None, *, wall_period_s: float | None = None,
-                 slew_per_s: float | None = None, ramp_down_s: float = 1.0) -> None:
+                 slew_per_s: float | None = None, ramp_down_s: float = 1.0, speed: float = 1.0) -> None:
         self.period_s = float(period_s)
+        self.speed = float(speed)
         self.wall_period_s = float(wall_period_s or period_s)
         self.bus = bus
         self.opener = opener
@@ -274,6 +275,9 @@ class Station:
             raise StationRefused("A procedure is running; stop it before opening another session.", 409)
         if device not in ("virtual", "serial"):
             raise StationRefused(f"device must be 'virtual' or 'serial', not {device!r}.", 422)
+        if device == "serial" and self.speed != 1.0:
+            raise StationRefused("Real devices run in real time only; this station runs its virtual clock "
+                                 f"at speed {self.speed:g} (FESDASH_VIRTUAL_SPEED).", 409)
         if self.session is not None:
             self._close_devices()
         try:

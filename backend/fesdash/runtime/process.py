@@ -112,7 +112,8 @@ class ControlLoop:
         self.bus = SampleBus([self.sink], batch_s=config.batch_s, lossless=config.speed == 0)
         wall = config.period_s / config.speed if config.speed > 0 else config.period_s
         self.station = Station(config.period_s, self.bus, resolve_opener(config), wall_period_s=wall,
-                               slew_per_s=config.slew_per_s, ramp_down_s=config.ramp_down_s)
+                               slew_per_s=config.slew_per_s, ramp_down_s=config.ramp_down_s,
+                               speed=config.speed)
         self.pacer = make_pacer(config.period_s, config.speed)
         _preload()
         self.running = True
