@@ -16,7 +16,9 @@ milliseconds for the driver's buffer, never longer (``write_timeout``), then cou
 from __future__ import annotations
 
 import os
+import select
 import termios
+import time
 
 import serial
 
@@ -78,7 +80,15 @@ def read_available(port: serial.SerialBase, what: str) -> bytes:
         raise DeviceError(f"{what}: the serial connection was lost ({exc or type(exc).__name__})") from None
 
 
-def write_all(port: serial.SerialBase, data: bytes, what: str) -> None:
+def write_all(port: serial.SerialBase, data: bytes, what: str, timeout_s: float = 0.02) -> None:
+    """Send ``data``; wait at most ``timeout_s`` for room in the driver's buffer, and only while bytes
+    remain. On a native port the descriptor is written directly: pyserial's own write timeout also fires
+    when the process was merely descheduled for that long after a complete write (a false "timeout" on a
+    loaded machine)."""
+    fd = getattr(port, "fd", None)
+    if type(port).__name__ in _LOCKABLE and isinstance(fd, int):
+        _write_fd(fd, data, what, timeout_s)
+        return
     try:
         written = port.write(data)
     except serial.SerialTimeoutException:
@@ -88,3 +98,22 @@ def write_all(port: serial.SerialBase, data: bytes, what: str) -> None:
         raise DeviceError(f"{what}: the serial connection was lost ({exc or type(exc).__name__})") from None
     if written is not None and written != len(data):
         raise DeviceError(f"{what}: only {written} of {len(data)} bytes went out")
+
+
+def _write_fd(fd: int, data: bytes, what: str, timeout_s: float) -> None:
+    view = memoryview(data)
+    deadline = time.perf_counter() + timeout_s
+    while view:
+        try:
+            view = view[os.write(fd, view):]
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError as exc:
+            raise DeviceError(f"{what}: the serial connection was lost ({exc})") from None
+        if not view:
+            return
+        left = deadline - time.perf_counter()
+        if left <= 0:
+            raise DeviceError(f"{what}: the device does not take data (write timed out with {len(view)} of "
+                              f"{len(data)} bytes left); is it still connected?")
+        select.select([], [fd], [], left)

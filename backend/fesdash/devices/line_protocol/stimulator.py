@@ -132,8 +132,7 @@ class LineStimulator:
         self._send_stop()
         self._port = None
         with contextlib.suppress(serial.SerialException, OSError):
-            port.flush()
-            port.close()
+            port.close()  # no flush (tcdrain): it could wait for ever on firmware that stopped reading
 
     # --- the machinery ----------------------------------------------------------------------------------
 

@@ -187,8 +187,9 @@ class RehaStim2Stimulator:
                     self._service()
                     time.sleep(0.001)
                 if self._port is not None:
+                    # no flush (tcdrain): it could wait for ever on a device that stopped reading; the
+                    # kernel sends what was written
                     write_all(self._port, cmd.stop_channel_list_mode(self._next_number()), NAME)
-                    self._port.flush()
         except (DeviceError, serial.SerialException, OSError, TypeError, AttributeError):
             pass
         finally:
