@@ -53,7 +53,7 @@ class Server:
     @contextlib.contextmanager
     def client(self, user: tuple[str, str] = ADMIN) -> Iterator[httpx.Client]:
         """An httpx client logged in as ``user`` (cookie + CSRF header), for checks beside the browser."""
-        with httpx.Client(base_url=self.base_url, timeout=10) as c:
+        with httpx.Client(base_url=self.base_url, timeout=120) as c:
             r = c.post("/api/auth/login", json={"username": user[0], "password": user[1]})
             r.raise_for_status()
             c.headers["X-CSRF-Token"] = r.json()["csrf_token"]

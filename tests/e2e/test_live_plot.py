@@ -85,6 +85,8 @@ def test_points_on_screen_are_the_samples_sent(page, server):
     shown_t = [round(x + state["t0"], 6) for x in force["x"]]
     t_end = stored[-1]["t_s"]
     in_window = [round(s["t_s"], 6) for s in stored if s["t_s"] >= t_end - WINDOW_S + 1e-9]
+    print(f"live plot: {len(shown_t)} points on screen, {len(in_window)} samples sent in the last "
+          f"{WINDOW_S:g} s, gap note shown: {state['gap']}")
     if not state["gap"]:
         assert shown_t[-len(in_window):] == in_window
         assert len(shown_t) <= len(in_window) + 20  # the sliding window keeps little more than 20 s

@@ -131,6 +131,7 @@ export function createProcedurePanel(sessionId) {
     onGap,
     onEvent,
     lastSample: () => lastSample,
+    show: () => ensurePlot(), // once the panel is on the page (plotly needs its size)
     active: () => active,
     plot: () => plot,
     destroy() { plot?.destroy(); },

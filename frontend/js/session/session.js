@@ -78,6 +78,7 @@ export async function render(main, params, ctx) {
     h("div", { class: "page-head" }, title, h("span", { class: "session-who" }, "for ", participantLink),
       closeButton),
     msg, stepper, h("div", { class: "session-grid" }, stepBox, panel.el));
+  panel.show();
 
   function select(id) {
     selected = id;
