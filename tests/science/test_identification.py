@@ -194,3 +194,35 @@ def test_alignment_start_drops_the_extra_sample(clean_results: dict) -> None:
 def test_bad_input_is_refused(u, y, kw, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         identify(u, y, H, **kw)
+
+
+def test_noise_weights_follow_the_stimulation() -> None:
+    """The weights see the input disturbance: large variance while stimulating on the steep part of the
+    curve, sensor noise alone at rest; none at all when the noise is even."""
+    from fesdash.science.identification.hammerstein import IrcShape
+    from fesdash.science.identification.noise import curve_slope, noise_sqrt_weights
+
+    shape = IrcShape(10.0, 80.0, 80.0, 2)
+    coef = np.array([20.0, -5.0])  # f = 20 x - 5 x^2, x = (u - 10) / 80
+    uu = np.array([0.0, 5.0, 10.0, 30.0, 50.0, 79.0, 85.0])
+    x = (uu - 10.0) / 80.0
+    expected = np.where((uu >= 10) & (uu < 80), (20.0 - 10.0 * x) / 80.0, 0.0)  # d/du of 20 x - 5 x^2
+    np.testing.assert_allclose(curve_slope(uu, shape, coef), expected, rtol=1e-5, atol=1e-6)
+
+    from fesdash.science.identification.hammerstein import FitRows, filtered_basis, solve
+
+    spec = load_participant("paper")
+    u = identification_experiment(spec.tolerated_max, H)
+    rng = np.random.default_rng(0)
+    lad, d = spec.model.lad, 10
+    shape4 = IrcShape(16.33, 86.88, 86.88, 4)
+    noisy = _record(spec, u, seed=3)
+    fit = solve(filtered_basis(u, shape4, lad, H), d, noisy, FitRows(u.size))
+    sw = noise_sqrt_weights(u, fit.residual, lad, shape4, fit.coefficients, d, H)
+    assert sw is not None
+    rest = (u == 0) & (np.concatenate([np.zeros(500), u[:-500]]) == 0)  # 5 s after any stimulation
+    steep = (u > 40) & (u < 60)
+    assert np.median(sw[rest]) > 5 * np.median(sw[steep])
+    even = rng.normal(0, 0.1, u.size)
+    fit_even = solve(filtered_basis(u, shape4, lad, H), d, even, FitRows(u.size))
+    assert noise_sqrt_weights(u, fit_even.residual, lad, shape4, fit_even.coefficients, d, H) is None

@@ -5,6 +5,7 @@
 - ``hammerstein``: the joint Hammerstein fit's linear core (IRC coefficients through the dynamics);
 - ``irc_fit``: orders 1..5, Table 1, the order rule;
 - ``lad_fit``: ARX starting guess and output-error refinement, unit-DC-gain LAD;
+- ``noise``: the force's noise variance (input disturbance only while stimulating) for weighting;
 - ``identify``: ``identify`` (full) and ``identify_irc`` (quick), returning ``IdentificationResult``.
 """
 

@@ -1,8 +1,9 @@
 """Identification of the modified Hammerstein model from one session's stimulation and force records.
 
 ``identify`` (full): the ARX starting guess; the output-error profile over the delay (LAD and dead zone
-fitted at each candidate, order 4, the paper's); Table 1 for orders 1..5 and the order rule; the delay
-refined on the step onsets; the fit % on the held-out tail. ``identify_irc`` (the paper's quick
+fitted at each candidate, order 4, the paper's); Table 1 for orders 1..5 and the order rule; if the noise
+is uneven (the input disturbance), a second pass weighted by its estimated variance; the delay refined on
+the step onsets; the fit % on the held-out tail. ``identify_irc`` (the paper's quick
 identification): the IRC alone, with a participant's stored LAD and tau.
 
 Sample alignment: ``force_n[k]`` must be the force at the *end* of the period in which ``u[k]`` was held
@@ -110,25 +111,32 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
     guess = arx_initial_guess(u, y, n_train, h, u_top)
     d0 = min(max_delay, int(round(guess.block_delay_s / h)))
     start = fit_irc_order(u, y, plain, guess.lad, d0, h, fit_order, guess.t_min, u_top)
-    fit = _pass(u, y, plain, h, u_top, guess.lad, start.shape, max_delay, coarse, None, fit_order, max_order)
-    rows = plain
-    sqrt_w = None
+    # first pass, unweighted, at the paper's order: delay profile, dead zone and flat top, output error
+    profile = DelayProfile(u, y, plain, h, u_top, guess.lad, start.shape)
+    d = profile.search(max_delay, coarse)
+    delays_tried = len(profile.results)
+    oe = profile.results[d]
+    shape = fit_irc_order(u, y, plain, oe.lad, d, h, fit_order, oe.shape.t_min, u_top).shape
+    oe = refine_output_error(u, y, plain, h, d, shape, oe.lad, u_top)
+    rows, sqrt_w = plain, None
     if weighted:
-        residual = solve(filtered_basis(u, fit.chosen.shape, fit.lad, h), fit.d, y, plain).residual
-        sqrt_w = noise_sqrt_weights(u, residual, fit.lad, fit.chosen.shape, fit.chosen.coefficients, fit.d, h)
+        residual = solve(filtered_basis(u, oe.shape, oe.lad, h), d, y, plain).residual
+        sqrt_w = noise_sqrt_weights(u, residual, oe.lad, oe.shape, oe.coefficients, d, h)
         if sqrt_w is not None:
             rows = FitRows(n_train, sqrt_w)
-            fit = _pass(u, y, rows, h, u_top, fit.lad, fit.chosen.shape, max_delay, coarse, fit.d,
-                        fit.chosen.shape.order, max_order)
+    fit = _pass(u, y, rows, h, u_top, oe.lad, oe.shape, d, max_delay, coarse, sqrt_w is not None,
+                fit_order, max_order)
+    delays_tried += fit.delays_tried
     lad, chosen, fits, d = fit.lad, fit.chosen, fit.fits, fit.d
     d_profile = d
-    # sub-sample delay from the profile's parabola (its neighbours at the chosen order)
-    errors = {k: refine_output_error(u, y, rows, h, k, chosen.shape, lad, u_top).sse
-              for k in (d - 1, d + 1) if 0 <= k <= max_delay}
-    d_frac = subsample_minimum(d, errors.get(d - 1), chosen.sse, errors.get(d + 1))
+    d_frac = float(d)
     # windows from each onset to the rise's first ``onset_rise_s`` after the delay (the profile's + 50 ms)
     windows = onset_windows(u, h, min(max_delay, d + int(round(0.05 / h))), n_train, rise_s=onset_rise_s)
-    if windows:
+    if not windows:  # sub-sample delay from the profile's parabola (its neighbours at the chosen order)
+        errors = {k: refine_output_error(u, y, rows, h, k, chosen.shape, lad, u_top).sse
+                  for k in (d - 1, d + 1) if 0 <= k <= max_delay}
+        d_frac = subsample_minimum(d, errors.get(d - 1), chosen.sse, errors.get(d + 1))
+    else:
         def onset(chosen, lad):
             prediction = chosen.coefficients @ filtered_basis(u, chosen.shape, lad, h)
             return onset_delay(prediction, y, windows, max_delay)
@@ -144,7 +152,7 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
         d_frac = d_on_frac if d_on == d else float(d)
     model = HammersteinModel(to_irc(chosen.coefficients, chosen.shape), lad, d_frac * h)
     details = {"tau_profile_s": d_profile * h, "tau_onset_s": d_frac * h if windows else None,
-               "weighted": sqrt_w is not None, "delays_tried": fit.delays_tried,
+               "weighted": sqrt_w is not None, "delays_tried": delays_tried,
                "arx_fallback": guess.used_fallback, "arx_lad": guess.lad.to_json()}
     return _finish(u, y, h, n_train, model, fits, chosen, tau_paper_rule(u, y, h), "full", t0,
                    initial_lad=guess.lad, details=details)
@@ -159,25 +167,28 @@ class _PassResult:
     delays_tried: int
 
 
-def _pass(u, y, rows: FitRows, h: float, u_top: float, lad: Lad, shape: IrcShape, max_delay: int,
-          coarse: int, around: int | None, fit_order: int, max_order: int) -> _PassResult:
-    """One fitting pass: the delay profile (all delays, or near ``around``), the dead zone and flat top
-    at the chosen delay, output error, Table 1 and the order rule (refitting at the chosen order)."""
-    profile = DelayProfile(u, y, rows, h, u_top, lad, IrcShape(shape.t_min, shape.clamp, shape.scale,
-                                                               fit_order))
-    d = profile.search(max_delay, coarse, around=around)
-    oe = profile.results[d]
-    shape = fit_irc_order(u, y, rows, oe.lad, d, h, fit_order, oe.shape.t_min, u_top).shape
-    oe = refine_output_error(u, y, rows, h, d, shape, oe.lad, u_top)
-    fits = fit_table(u, y, rows, oe.lad, d, h, oe.shape.t_min, u_top, max_order)
+def _pass(u, y, rows: FitRows, h: float, u_top: float, lad: Lad, shape: IrcShape, d: int, max_delay: int,
+          coarse: int, research: bool, fit_order: int, max_order: int) -> _PassResult:
+    """The final fitting pass. With ``research`` (the weighted pass): the delay profile again near ``d``,
+    the dead zone and flat top at the chosen delay, output error; without it the first pass's LAD, shape
+    and delay stay. Then Table 1 and the order rule (refitting the LAD at the chosen order)."""
+    tried = 0
+    if research:
+        profile = DelayProfile(u, y, rows, h, u_top, lad, shape)
+        d = profile.search(max_delay, coarse, around=d)
+        tried = len(profile.results)
+        oe = profile.results[d]
+        shape = fit_irc_order(u, y, rows, oe.lad, d, h, fit_order, oe.shape.t_min, u_top).shape
+        oe = refine_output_error(u, y, rows, h, d, shape, oe.lad, u_top)
+        lad, shape = oe.lad, oe.shape
+    fits = fit_table(u, y, rows, lad, d, h, shape.t_min, u_top, max_order)
     chosen = select_order(fits)
-    lad = oe.lad
     if chosen.shape.order != fit_order:
         oe = refine_output_error(u, y, rows, h, d, chosen.shape, lad, u_top)
         lad = oe.lad
         fits = fit_table(u, y, rows, lad, d, h, oe.shape.t_min, u_top, max_order)
         chosen = next(f for f in fits if f.shape.order == chosen.shape.order)
-    return _PassResult(lad, chosen, fits, d, len(profile.results))
+    return _PassResult(lad, chosen, fits, d, tried)
 
 
 def identify_irc(u, force_n, period_s: float, lad: Lad, tau_s: float, *, alignment: str = "end",

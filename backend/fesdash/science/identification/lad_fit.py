@@ -109,7 +109,7 @@ class OutputErrorFit:
 
 
 def refine_output_error(u: np.ndarray, y: np.ndarray, rows: FitRows, period_s: float, d: int,
-                        shape: IrcShape, lad: Lad, u_top: float, *, max_iterations: int = 40,
+                        shape: IrcShape, lad: Lad, u_top: float, *, max_iterations: int = 25,
                         rtol: float = 1e-9) -> OutputErrorFit:
     """Minimise the simulated force's residual over (ln a1, ln a0, t_min), IRC coefficients by projection.
     ``rtol``: stop once an iteration lowers the sum of squares by less than this fraction."""

@@ -1,15 +1,16 @@
 """The force's noise variance, for weighting the fits (beyond the paper).
 
-The paper's input disturbance acts on the stimulation channel only while stimulation is on, and reaches
-the force through the IRC's slope and the LAD: linearised, the force's noise variance is
+The paper's input disturbance (white, std ``sigma`` on the stimulation channel, MATH.md section 4) acts
+only while stimulation is on and reaches the force through the IRC and the LAD. With ``g`` the LAD's
+impulse response, the force's noise variance is about
 
-    var[k] = s^2 + c * sum_j g[j]^2 f'(u[k - d - j])^2          (u > 0 only)
+    var[k] = s^2 + sum_j g[j]^2 Var[f(u[k - d - j] + n)],   n ~ N(0, sigma^2), u > 0 only
 
-with ``g`` the LAD's impulse response, ``s`` the sensor noise and ``c`` the disturbance's variance. At rest
-it is the sensor's alone, on the steep part of the curve it is larger by orders of magnitude. ``s^2`` and
-``c`` are fitted to the squared residuals of a first, unweighted fit; the weights are the inverse
-variance (feasible weighted least squares). With no input disturbance, ``c`` comes out near zero and the
-fit stays unweighted.
+``s^2`` (the sensor's) is the residual power at rest; ``sigma`` is chosen on a grid so that the variance
+model fits the squared residuals of a first, unweighted fit; the weights are the inverse variance
+(feasible weighted least squares). ``Var[f(u + n)]`` is taken on the fitted curve by Gauss-Hermite
+quadrature, so that the flat top, where the disturbance can only lower the force, is not overweighted as
+a linearisation would. With no input disturbance the variance is even and the fit stays unweighted.
 """
 
 from __future__ import annotations
@@ -17,12 +18,27 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import fftconvolve
 
-from fesdash.science.identification.hammerstein import IrcShape, normal_equations
+from fesdash.science.identification.hammerstein import IrcShape
 from fesdash.science.lad import Lad
 from fesdash.science.plant import filter_activation
 
 #: below this ratio of largest to smallest variance the data are treated as evenly noisy (no weights).
-MIN_VARIANCE_RATIO = 3.0
+MIN_VARIANCE_RATIO = 10.0
+#: disturbance std candidates, as fractions of the largest intensity in the data.
+SIGMA_GRID = (0.02, 0.04, 0.07, 0.1, 0.13, 0.16, 0.2, 0.25, 0.3)
+_NODES, _WEIGHTS = np.polynomial.hermite_e.hermegauss(15)
+_WEIGHTS = _WEIGHTS / _WEIGHTS.sum()
+
+
+def curve(u: np.ndarray, shape: IrcShape, coefficients: np.ndarray) -> np.ndarray:
+    """The fitted IRC at ``u`` (0 at rest and in the dead zone, flat above the clamp)."""
+    x = (np.minimum(u, shape.clamp) - shape.t_min) / shape.scale
+    f = np.zeros_like(x)
+    xp = np.ones_like(x)
+    for a in coefficients:
+        xp = xp * x
+        f = f + a * xp
+    return np.where((u >= shape.t_min) & (u > 0.0), f, 0.0)
 
 
 def curve_slope(u: np.ndarray, shape: IrcShape, coefficients: np.ndarray) -> np.ndarray:
@@ -37,31 +53,45 @@ def curve_slope(u: np.ndarray, shape: IrcShape, coefficients: np.ndarray) -> np.
     return np.where(active, slope / shape.scale, 0.0)
 
 
+def disturbed_variance(u: np.ndarray, shape: IrcShape, coefficients: np.ndarray, sigma: float) -> np.ndarray:
+    """``Var[f(u + n)]``, n ~ N(0, sigma^2), for u > 0 (0 at rest), by Gauss-Hermite quadrature."""
+    on = u > 0.0
+    uo = u[on]
+    vals = np.stack([curve(uo + sigma * z, shape, coefficients) for z in _NODES])
+    mean = _WEIGHTS @ vals
+    var = np.zeros_like(u)
+    var[on] = np.maximum(_WEIGHTS @ (vals * vals) - mean * mean, 0.0)
+    return var
+
+
 def noise_sqrt_weights(u: np.ndarray, residual: np.ndarray, lad: Lad, shape: IrcShape,
                        coefficients: np.ndarray, delay_samples: int, period_s: float) -> np.ndarray | None:
     """``1 / sqrt(var)`` for the first ``residual.size`` samples (mean weight 1), or None if the noise is
     about even."""
     n = residual.size
-    on = u > 0.0
-    q = curve_slope(u, shape, coefficients) ** 2
-    if not on.any():
+    if not np.any(u[:n] > 0.0):
         return None
-    # a little variance on the flat parts too: the disturbance pushes u off them
-    q = q + 0.05 * float(np.mean(q[on])) * on
     length = min(u.size, int(round(15.0 / (lad.a1 / 2.0) / period_s)) + 1)
     impulse = np.zeros(length)
     impulse[0] = 1.0
     g = filter_activation(lad, impulse, period_s)
-    v = fftconvolve(q, g * g)[: u.size]
-    if delay_samples > 0:
-        v = np.concatenate([np.zeros(delay_samples), v[: u.size - delay_samples]])
-    v = v[:n]
+    g2 = g * g
     r2 = residual * residual
-    c, s2 = normal_equations(np.vstack([v, np.ones(n)]), r2)
-    if not (np.isfinite(c) and np.isfinite(s2)) or c <= 0.0:
-        return None
-    s2 = max(s2, 1e-3 * float(np.mean(r2)))
-    var = c * v + s2
+    u_top = float(np.max(u))
+    best = None
+    for frac in SIGMA_GRID:
+        v = fftconvolve(disturbed_variance(u, shape, coefficients, frac * u_top), g2)[: u.size]
+        if delay_samples > 0:
+            v = np.concatenate([np.zeros(delay_samples), v[: u.size - delay_samples]])
+        v = v[:n]
+        quiet = v <= 1e-4 * float(v.max())
+        s2 = float(np.mean(r2[quiet])) if np.count_nonzero(quiet) >= 100 else float(np.min(r2[r2 > 0]))
+        model = s2 + v
+        # Gaussian log-likelihood of the residuals under this variance (up to constants)
+        score = float(np.sum(np.log(model) + r2 / model))
+        if best is None or score < best[0]:
+            best = (score, model)
+    var = best[1]
     if float(var.max()) < MIN_VARIANCE_RATIO * float(var.min()):
         return None
     w = 1.0 / var

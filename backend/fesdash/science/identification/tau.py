@@ -88,7 +88,8 @@ class DelayProfile:
             else:
                 lad, shape = self.start
             # comparing delays needs the error to a fraction of a percent, not the optimum to 1e-9
-            oe = refine_output_error(self.u, self.y, self.rows, self.h, d, shape, lad, self.u_top, rtol=1e-5)
+            oe = refine_output_error(self.u, self.y, self.rows, self.h, d, shape, lad, self.u_top, rtol=1e-5,
+                                     max_iterations=12)
             self.nfev += oe.nfev
             self.results[d] = oe
         return self.results[d]
