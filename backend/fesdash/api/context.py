@@ -66,6 +66,7 @@ class AppContext:
         self._pool: ProcessPoolExecutor | None = None
         self._pool_lock = threading.Lock()
         self._designs: dict[tuple, Future] = {}
+        self._starts = 0
         self.station_lock = threading.RLock()  # one procedure start at a time (DB row + station command)
         from fesdash.api.station_events import StationEvents
 
@@ -74,6 +75,11 @@ class AppContext:
 
     # -- life cycle -------------------------------------------------------------------------------------
     def start(self) -> None:
+        """Start once; a nested lifespan (a second test client on the same app) only counts."""
+        with self._pool_lock:
+            self._starts += 1
+            if self._starts > 1:
+                return
         check_migrated(self.engine)
         with self.session_factory() as db:
             interrupted = trials_repo.mark_interrupted(db, INTERRUPTED_REASON)
@@ -100,6 +106,10 @@ class AppContext:
                 log.exception("station failed to start")
 
     def stop(self) -> None:
+        with self._pool_lock:
+            self._starts -= 1
+            if self._starts > 0:
+                return
         station, self.station = self.station, None
         if station is not None:
             try:

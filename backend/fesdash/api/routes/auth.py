@@ -20,6 +20,7 @@ from fesdash.api.schemas.auth import (
     TokenOut,
     UserOut,
 )
+from fesdash.api.schemas.common import PathId
 from fesdash.store.models import User, utcnow
 from fesdash.store.repositories import audit
 from fesdash.store.repositories import users as users_repo
@@ -130,7 +131,7 @@ def create_token(body: TokenIn, user: CurrentUser, request: Request, db: Session
 
 @router.delete("/tokens/{token_id}", status_code=204, response_class=Response,
                responses={404: {"description": "no such token"}})
-def revoke_token(token_id: int, user: CurrentUser, request: Request, db: SessionDep) -> Response:
+def revoke_token(token_id: PathId, user: CurrentUser, request: Request, db: SessionDep) -> Response:
     row = users_repo.get_api_token(db, token_id)
     if row is None or (row.user_id != user.id and user.role != "admin"):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no token {token_id}")

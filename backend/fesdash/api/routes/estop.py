@@ -33,7 +33,8 @@ class EstopOut(BaseModel):
 
 
 @router.post("/estop", response_model=EstopOut, responses={503: {"description": "no control process"}})
-def estop(request: Request, ctx: ContextDep, body: EstopIn | None = Body(default=None)) -> EstopOut:  # noqa: B008
+def estop(request: Request, ctx: ContextDep,
+          body: EstopIn | None = Body(default=None)) -> EstopOut:  # noqa: B008
     """Emergency stop: zero on the next tick, latched until a clinician releases it."""
     source = (body or EstopIn()).source or "api"
     station = ctx.station

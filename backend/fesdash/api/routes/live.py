@@ -14,6 +14,7 @@ from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, st
 from starlette.concurrency import run_in_threadpool
 
 from fesdash.api.auth.core import authenticate
+from fesdash.api.schemas.common import MAX_ID
 
 router = APIRouter(tags=["live"])
 
@@ -30,6 +31,9 @@ def origin_allowed(origin: str | None, host: str | None, allowed: str) -> bool:
 @router.websocket("/sessions/{session_id}/live")
 async def live(websocket: WebSocket, session_id: int) -> None:
     ctx = websocket.app.state.context
+    if not 1 <= session_id <= MAX_ID:
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=f"no session {session_id}")
+        return
     if not origin_allowed(websocket.headers.get("origin"), websocket.headers.get("host"),
                           ctx.settings.allowed_origins):
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="origin not allowed")

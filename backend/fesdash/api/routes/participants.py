@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from fesdash.api.auth.core import client_ip
 from fesdash.api.deps import AdminUser, ContextDep, CurrentUser, SessionDep
 from fesdash.api.hub import jsonable
-from fesdash.api.schemas.common import Page
+from fesdash.api.schemas.common import Offset, Page, PathId
 from fesdash.api.schemas.participants import ModelOut, ParticipantIn, ParticipantOut, ParticipantPatch
 from fesdash.store.models import Participant
 from fesdash.store.repositories import audit, participants
@@ -39,7 +39,7 @@ def _get(db, participant_id: int) -> Participant:  # noqa: ANN001
 def list_participants(user: CurrentUser, db: SessionDep,
                       search: Annotated[str | None, Query(max_length=64)] = None,
                       limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                      offset: Annotated[int, Query(ge=0)] = 0) -> dict:
+                      offset: Offset = 0) -> dict:
     rows, total = participants.list_participants(db, search=search, limit=limit, offset=offset)
     return {"items": [_out(r) for r in rows], "total": total, "limit": limit, "offset": offset}
 
@@ -61,13 +61,13 @@ def create_participant(body: ParticipantIn, user: CurrentUser, request: Request,
 
 
 @router.get("/{participant_id}", response_model=ParticipantOut, responses=NOT_FOUND)
-def get_participant(participant_id: int, user: CurrentUser, db: SessionDep) -> ParticipantOut:
+def get_participant(participant_id: PathId, user: CurrentUser, db: SessionDep) -> ParticipantOut:
     return _out(_get(db, participant_id))
 
 
 @router.patch("/{participant_id}", response_model=ParticipantOut,
               responses={**NOT_FOUND, 409: {"description": "code taken"}})
-def update_participant(participant_id: int, body: ParticipantPatch, user: CurrentUser, request: Request,
+def update_participant(participant_id: PathId, body: ParticipantPatch, user: CurrentUser, request: Request,
                        db: SessionDep) -> ParticipantOut:
     row = _get(db, participant_id)
     changes = body.model_dump(exclude_unset=True, exclude={"identity"})
@@ -89,14 +89,14 @@ def update_participant(participant_id: int, body: ParticipantPatch, user: Curren
 
 
 @router.get("/{participant_id}/models", response_model=list[ModelOut], responses=NOT_FOUND)
-def model_history(participant_id: int, user: CurrentUser, db: SessionDep) -> list:
+def model_history(participant_id: PathId, user: CurrentUser, db: SessionDep) -> list:
     """The participant's identified models, oldest first (version 1, 2, ...)."""
     _get(db, participant_id)
     return participants.list_models(db, participant_id)
 
 
 @router.get("/{participant_id}/export", responses={**NOT_FOUND, 200: {"content": {"application/json": {}}}})
-def export_participant(participant_id: int, user: CurrentUser, request: Request,
+def export_participant(participant_id: PathId, user: CurrentUser, request: Request,
                        db: SessionDep) -> JSONResponse:
     """Everything kept about the participant, identity data and every sample included, as one JSON file."""
     row = _get(db, participant_id)
@@ -136,7 +136,7 @@ def export_participant(participant_id: int, user: CurrentUser, request: Request,
 
 @router.delete("/{participant_id}", status_code=204, response_class=Response,
                responses={**NOT_FOUND, 409: {"description": "a session of theirs is open on the station"}})
-def delete_participant(participant_id: int, admin: AdminUser, ctx: ContextDep, request: Request,
+def delete_participant(participant_id: PathId, admin: AdminUser, ctx: ContextDep, request: Request,
                        db: SessionDep) -> Response:
     """Delete the participant and all of their data (sessions, trials, samples, models, identity)."""
     row = _get(db, participant_id)

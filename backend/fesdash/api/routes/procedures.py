@@ -14,7 +14,7 @@ from starlette.concurrency import run_in_threadpool
 from fesdash.api.auth.core import client_ip
 from fesdash.api.deps import ContextDep, CurrentUser, SessionDep
 from fesdash.api.routes.sessions import get_session_row, require_active
-from fesdash.api.schemas.common import TrialAccepted
+from fesdash.api.schemas.common import PathId, TrialAccepted
 from fesdash.api.schemas.sessions import ControllerIn, IdentificationIn, MaxVoltageTestIn, TrackingIn
 from fesdash.api.station_calls import call, station_status
 from fesdash.store.repositories import audit, participants
@@ -48,7 +48,7 @@ def _start(ctx, db, request: Request, user, session_id: int, kind: str, paramete
 
 @router.post("/{session_id}/max-voltage-test", response_model=TrialAccepted, status_code=202,
              responses=ERRORS)
-def max_voltage_test(session_id: int, user: CurrentUser, ctx: ContextDep, request: Request, db: SessionDep,
+def max_voltage_test(session_id: PathId, user: CurrentUser, ctx: ContextDep, request: Request, db: SessionDep,
                      body: MaxVoltageTestIn | None = None) -> TrialAccepted:
     """The staircase from ``start`` in steps of ``step`` held ``step_duration_s`` each up to ``ceiling``
     (all optional; the station's safe defaults otherwise)."""
@@ -59,7 +59,7 @@ def max_voltage_test(session_id: int, user: CurrentUser, ctx: ContextDep, reques
 
 @router.post("/{session_id}/max-voltage-test/tolerance", response_model=TrialAccepted, status_code=202,
              responses=ERRORS)
-def mark_tolerance(session_id: int, user: CurrentUser, ctx: ContextDep, request: Request,
+def mark_tolerance(session_id: PathId, user: CurrentUser, ctx: ContextDep, request: Request,
                    db: SessionDep) -> TrialAccepted:
     """The participant asks to stop: the tolerated maximum is the last level held before now."""
     row = get_session_row(db, session_id, open_only=True)
@@ -74,7 +74,7 @@ def mark_tolerance(session_id: int, user: CurrentUser, ctx: ContextDep, request:
 
 
 @router.post("/{session_id}/identification", response_model=TrialAccepted, status_code=202, responses=ERRORS)
-def identification(session_id: int, user: CurrentUser, ctx: ContextDep, request: Request, db: SessionDep,
+def identification(session_id: PathId, user: CurrentUser, ctx: ContextDep, request: Request, db: SessionDep,
                    body: IdentificationIn | None = None) -> TrialAccepted:
     """The identification experiment within the tolerated maximum; the fit runs in the worker pool when
     it ends and the trial becomes ``completed`` with the model (``irc``: re-fit the IRC only, keeping the
@@ -99,7 +99,7 @@ def _controller(body: TrackingIn) -> tuple[str, dict[str, Any]]:
 
 
 @router.post("/{session_id}/tracking", response_model=TrialAccepted, status_code=202, responses=ERRORS)
-async def tracking(session_id: int, body: TrackingIn, user: CurrentUser, ctx: ContextDep, request: Request,
+async def tracking(session_id: PathId, body: TrackingIn, user: CurrentUser, ctx: ContextDep, request: Request,
                    db: SessionDep) -> TrialAccepted:
     """A tracking trial: the controller designed for this session's identified model (the station's
     design procedure, in the worker pool), overridden by any ``parameters`` given; then the reference for
@@ -141,7 +141,7 @@ def _current_trial(ctx) -> int | None:  # noqa: ANN001
 
 @router.post("/{session_id}/participant-stop", response_model=TrialAccepted, status_code=202,
              responses=ERRORS)
-def participant_stop(session_id: int, user: CurrentUser, ctx: ContextDep, request: Request,
+def participant_stop(session_id: PathId, user: CurrentUser, ctx: ContextDep, request: Request,
                      db: SessionDep) -> TrialAccepted:
     """The participant asks to stop: ramp down at once (in the max-voltage test it marks the tolerance)."""
     row = get_session_row(db, session_id, open_only=True)
@@ -154,7 +154,7 @@ def participant_stop(session_id: int, user: CurrentUser, ctx: ContextDep, reques
 
 
 @router.post("/{session_id}/stop", response_model=TrialAccepted, status_code=202, responses=ERRORS)
-def stop(session_id: int, user: CurrentUser, ctx: ContextDep, request: Request,
+def stop(session_id: PathId, user: CurrentUser, ctx: ContextDep, request: Request,
          db: SessionDep) -> TrialAccepted:
     """The clinician stops the procedure: ramp down to zero within about a second; the trial is aborted."""
     row = get_session_row(db, session_id, open_only=True)

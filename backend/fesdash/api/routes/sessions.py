@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Query, Request, status
 
 from fesdash.api.auth.core import client_ip
 from fesdash.api.deps import ContextDep, CurrentUser, SessionDep
-from fesdash.api.schemas.common import Page
+from fesdash.api.schemas.common import Offset, Page, PathId, QueryId
 from fesdash.api.schemas.sessions import ChecklistIn, LimitsIn, SessionIn, SessionOut
 from fesdash.api.station_calls import active_session_id, call
 from fesdash.store.models import ClinicalSession, utcnow
@@ -69,10 +69,10 @@ def _virtual_participant(ctx, value: str | dict | None) -> dict:  # noqa: ANN001
 
 @router.get("", response_model=Page[SessionOut])
 def list_sessions(user: CurrentUser, ctx: ContextDep, db: SessionDep,
-                  participant_id: int | None = None,
+                  participant_id: QueryId = None,
                   status_: Annotated[Literal["open", "closed"] | None, Query(alias="status")] = None,
                   limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                  offset: Annotated[int, Query(ge=0)] = 0) -> dict:
+                  offset: Offset = 0) -> dict:
     rows, total = sessions_repo.list_sessions(db, participant_id=participant_id, status=status_, limit=limit,
                                               offset=offset)
     return {"items": [session_out(db, ctx, r) for r in rows], "total": total, "limit": limit,
@@ -120,14 +120,14 @@ def open_session(body: SessionIn, user: CurrentUser, ctx: ContextDep, request: R
 
 
 @router.get("/{session_id}", response_model=SessionOut, responses=NOT_FOUND)
-def get_session(session_id: int, user: CurrentUser, ctx: ContextDep, db: SessionDep) -> SessionOut:
+def get_session(session_id: PathId, user: CurrentUser, ctx: ContextDep, db: SessionDep) -> SessionOut:
     return session_out(db, ctx, get_session_row(db, session_id))
 
 
 @router.post("/{session_id}/checklist", response_model=SessionOut,
              responses={**NOT_FOUND, 409: {"description": "not the active session"},
                         422: {"description": "an item is not confirmed"}})
-def confirm_checklist(session_id: int, body: ChecklistIn, user: CurrentUser, ctx: ContextDep,
+def confirm_checklist(session_id: PathId, body: ChecklistIn, user: CurrentUser, ctx: ContextDep,
                       request: Request,
                       db: SessionDep) -> SessionOut:
     """Confirm the checklist (contraindications, consent, electrode placement): required before any
@@ -150,7 +150,7 @@ def confirm_checklist(session_id: int, body: ChecklistIn, user: CurrentUser, ctx
 
 
 @router.post("/{session_id}/tare", responses={**NOT_FOUND, 409: {"description": "stimulating or not active"}})
-def tare(session_id: int, user: CurrentUser, ctx: ContextDep, db: SessionDep) -> dict:
+def tare(session_id: PathId, user: CurrentUser, ctx: ContextDep, db: SessionDep) -> dict:
     """Take the sensor's present reading (at rest) as zero."""
     row = get_session_row(db, session_id, open_only=True)
     require_active(ctx, row)
@@ -160,7 +160,7 @@ def tare(session_id: int, user: CurrentUser, ctx: ContextDep, db: SessionDep) ->
 
 @router.post("/{session_id}/limits", response_model=SessionOut,
              responses={**NOT_FOUND, 409: {"description": "not the active session"}})
-def set_limits(session_id: int, body: LimitsIn, user: CurrentUser, ctx: ContextDep, request: Request,
+def set_limits(session_id: PathId, body: LimitsIn, user: CurrentUser, ctx: ContextDep, request: Request,
                db: SessionDep) -> SessionOut:
     """Set the clinician's cap (device units), the force cap (N) and the maximum stimulation time (s).
     A field sent as null removes that limit; a field left out is unchanged."""
@@ -178,7 +178,7 @@ def set_limits(session_id: int, body: LimitsIn, user: CurrentUser, ctx: ContextD
 
 @router.post("/{session_id}/close", response_model=SessionOut,
              responses={**NOT_FOUND, 409: {"description": "a procedure is running"}})
-def close_session(session_id: int, user: CurrentUser, ctx: ContextDep, request: Request,
+def close_session(session_id: PathId, user: CurrentUser, ctx: ContextDep, request: Request,
                   db: SessionDep) -> SessionOut:
     row = get_session_row(db, session_id)
     if row.status == "closed":

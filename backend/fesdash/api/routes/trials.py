@@ -11,7 +11,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fesdash.api.auth.core import client_ip
 from fesdash.api.deps import CurrentUser, SessionDep
 from fesdash.api.hub import jsonable
-from fesdash.api.schemas.common import Page
+from fesdash.api.schemas.common import Offset, Page, PathId, QueryId
 from fesdash.api.schemas.trials import TrialEventOut, TrialOut, TrialPatch, TrialSummary
 from fesdash.reports.exports import samples_csv, samples_json
 from fesdash.store.models import Trial
@@ -59,23 +59,23 @@ def _meta(db, trial: Trial) -> dict:  # noqa: ANN001
 
 
 @router.get("", response_model=Page[TrialSummary])
-def list_trials(user: CurrentUser, db: SessionDep, participant_id: int | None = None,
-                session_id: int | None = None, kind: Kind | None = None,
+def list_trials(user: CurrentUser, db: SessionDep, participant_id: QueryId = None,
+                session_id: QueryId = None, kind: Kind | None = None,
                 status_: Annotated[Status | None, Query(alias="status")] = None,
                 limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                offset: Annotated[int, Query(ge=0)] = 0) -> dict:
+                offset: Offset = 0) -> dict:
     rows, total = trials_repo.list_trials(db, participant_id=participant_id, session_id=session_id, kind=kind,
                                           status=status_, limit=limit, offset=offset)
     return {"items": rows, "total": total, "limit": limit, "offset": offset}
 
 
 @router.get("/{trial_id}", response_model=TrialOut, responses=NOT_FOUND)
-def get_trial(trial_id: int, user: CurrentUser, db: SessionDep) -> TrialOut:
+def get_trial(trial_id: PathId, user: CurrentUser, db: SessionDep) -> TrialOut:
     return trial_out(db, _get(db, trial_id))
 
 
 @router.patch("/{trial_id}", response_model=TrialOut, responses=NOT_FOUND)
-def update_trial(trial_id: int, body: TrialPatch, user: CurrentUser, request: Request,
+def update_trial(trial_id: PathId, body: TrialPatch, user: CurrentUser, request: Request,
                  db: SessionDep) -> TrialOut:
     """Notes and the participant's pain rating (0-10)."""
     trial = _get(db, trial_id)
@@ -93,7 +93,7 @@ def update_trial(trial_id: int, body: TrialPatch, user: CurrentUser, request: Re
 
 @router.get("/{trial_id}/samples", responses={**NOT_FOUND, 200: {"content": {"text/csv": {},
                                                                             "application/json": {}}}})
-def get_samples(trial_id: int, user: CurrentUser, db: SessionDep,
+def get_samples(trial_id: PathId, user: CurrentUser, db: SessionDep,
                 format: Literal["csv", "json"] = "csv") -> Response:  # noqa: A002
     """Every sample of the trial, one row per control tick: CSV with ``#`` header lines (participant code,
     parameters, model, units), or JSON."""
@@ -109,7 +109,7 @@ def get_samples(trial_id: int, user: CurrentUser, db: SessionDep,
 
 
 @router.get("/{trial_id}/report", response_class=HTMLResponse, responses=NOT_FOUND)
-def get_report(trial_id: int, user: CurrentUser, db: SessionDep) -> HTMLResponse:
+def get_report(trial_id: PathId, user: CurrentUser, db: SessionDep) -> HTMLResponse:
     """A self-contained HTML page: the figures (plotly.js inlined) and the statistics table."""
     from fesdash.reports.trial_report import report_html
 

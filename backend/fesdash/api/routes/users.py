@@ -8,6 +8,7 @@ from fesdash.api.auth.core import client_ip
 from fesdash.api.auth.passwords import hash_password
 from fesdash.api.deps import AdminUser, SessionDep
 from fesdash.api.schemas.auth import UserIn, UserOut, UserPatch
+from fesdash.api.schemas.common import PathId
 from fesdash.store.models import User
 from fesdash.store.repositories import audit
 from fesdash.store.repositories import users as users_repo
@@ -33,7 +34,7 @@ def create_user(body: UserIn, admin: AdminUser, request: Request, db: SessionDep
 
 
 @router.get("/{user_id}", response_model=UserOut, responses={404: {"description": "no such user"}})
-def get_user(user_id: int, admin: AdminUser, db: SessionDep) -> User:
+def get_user(user_id: PathId, admin: AdminUser, db: SessionDep) -> User:
     user = users_repo.get_user(db, user_id)
     if user is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no user {user_id}")
@@ -42,7 +43,7 @@ def get_user(user_id: int, admin: AdminUser, db: SessionDep) -> User:
 
 @router.patch("/{user_id}", response_model=UserOut,
               responses={404: {"description": "no such user"}, 409: {"description": "last administrator"}})
-def update_user(user_id: int, body: UserPatch, admin: AdminUser, request: Request, db: SessionDep) -> User:
+def update_user(user_id: PathId, body: UserPatch, admin: AdminUser, request: Request, db: SessionDep) -> User:
     """Change a role, (de)activate an account or set a new password; ending the last active administrator
     is refused. Deactivating or a new password ends the user's log-in sessions."""
     user = get_user(user_id, admin, db)

@@ -4,12 +4,13 @@ from typing import Any
 
 from pydantic import Field, model_validator
 
-from .common import Body, Out
+from .common import MAX_ID, Body, Out
 from .sessions import ControllerIn
 
 
 class _ModelSource(Body):
-    session_id: int | None = Field(default=None, description="use this session's identified model")
+    session_id: int | None = Field(default=None, ge=1, le=MAX_ID,
+                                   description="use this session's identified model")
     model: dict[str, Any] | None = Field(default=None, description="or a model JSON (DESIGN.md section 5)")
 
     @model_validator(mode="after")

@@ -5,11 +5,11 @@ from typing import Any, Literal
 
 from pydantic import Field
 
-from .common import Body, Out
+from .common import Body, BodyId, Out
 
 
 class SessionIn(Body):
-    participant_id: int
+    participant_id: BodyId
     device: Literal["virtual", "serial"] = "virtual"
     virtual_participant: str | dict[str, Any] | None = Field(
         default=None, description="preset name or the virtual-participant JSON of DESIGN.md section 5; "
