@@ -62,3 +62,15 @@ def test_the_papers_published_values_are_reported_not_hidden():
     spec = paper_spec(input_noise_std=0.0, sensor_noise_std=0.0)
     run = simulate_trial(make_controller("hybrid-adrc-paper", H), StepReference(10.0), spec, 7.0, H)
     assert run.metrics.mean > 1.0
+
+
+def test_stability_verdict_loses_a_lost_reference_but_not_an_unreachable_one():
+    spec = paper_spec(input_noise_std=0.0, sensor_noise_std=0.0)
+    lost = simulate_trial(make_controller("pid", H, {"kp": 0.01, "ki": 0.0, "kd": 0.0}), StepReference(10.0),
+                          spec, 7.0, H)
+    assert not lost.stable
+    # a ceiling that cannot give 20 N: the controller sits at it; large error, but not instability
+    capped = simulate_trial(make_controller("hybrid-adrc", H), StepReference(20.0), spec, 7.0, H,
+                            ceiling=50.0)
+    assert capped.metrics.mean > 10.0 and np.mean(capped.stimulation[300:] >= 50.0) > 0.9
+    assert capped.stable

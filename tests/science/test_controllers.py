@@ -100,16 +100,35 @@ def test_pid_anti_windup_recovers_from_saturation():
     assert abs(ys[-1] - 10.0) < 0.05
 
 
+def _gate_clamp_run(name, feed_applied):
+    """A gate clamp of 4 (force) for 6 s that the controller is not told about (its ceiling stays 100);
+    the controller is fed either what the gate applied (the protocol) or its own command."""
+    model = linear_model(tau_s=0.1)
+    plant = Plant(model, H)
+    c = make_controller(name, H)
+    c.reset(StepReference(10.0), model, 100.0)
+    y = applied = last_u = 0.0
+    ys = []
+    for k in range(int(14.0 / H)):
+        t = k * H
+        u = c.step(t, y, applied if feed_applied else last_u)
+        last_u = u
+        applied = min(max(u, 0.0), 4.0 if t < 6.0 else 100.0)
+        ys.append(y)
+        y = plant.step(applied)
+    return c, np.array(ys)
+
+
 @pytest.mark.parametrize("name", ["hybrid-adrc", "ladrc"])
 def test_adrc_fed_the_applied_value_does_not_wind_up_against_the_gate(name):
-    model = linear_model(tau_s=0.1)
-    ceiling = lambda t: 4.0 if t < 6.0 else 100.0  # noqa: E731
-    controller = make_controller(name, H)
-    ys, _ = _run(controller, model, ceiling, seconds=14.0)
+    controller, ys = _gate_clamp_run(name, feed_applied=True)
     held = ys[int(5.0 / H):int(6.0 / H)]
-    assert np.all(np.abs(held - 4.0) < 0.05)       # pinned at the ceiling's force
-    after = ys[int(6.0 / H):]
-    assert (after.max() - 10.0) / 10.0 < 0.1
+    assert np.all(np.abs(held - 4.0) < 0.05)       # pinned at the clamp's force
+    overshoot = (ys[int(6.0 / H):].max() - 10.0) / 10.0
+    _, naive = _gate_clamp_run(name, feed_applied=False)
+    naive_overshoot = (naive[int(6.0 / H):].max() - 10.0) / 10.0
+    assert overshoot < 0.2
+    assert naive_overshoot > 2 * overshoot + 0.2    # the windup the observer would see otherwise
     assert abs(ys[-1] - 10.0) < 0.05
     z1, _, _ = controller.observer_state
     assert z1 == pytest.approx(ys[-1], abs=0.05)

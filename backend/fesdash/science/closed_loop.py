@@ -58,25 +58,31 @@ class TrialRun:
     def stable(self) -> bool:
         """False for a run that diverged or lost the reference.
 
-        Judged on the true force (not the noisy measurement) over the steady-state window: unstable if
-        anything is not finite, if the mean |e| of the window's second half exceeds 30 % of the
-        reference's peak (the muscle is not following at all), or if the error grows: the last quarter's
-        mean |e| above 3 times the first quarter's and above 0.5 N. A chattering command or a small limit
-        cycle against the floor is not "unstable"; it shows in ``activity_percent``, which tuning penalises.
+        Judged on the true force (not the noisy measurement) over the steady-state window, leaving out the
+        ticks where the stimulation is at the ceiling and the force below the reference (the target is out
+        of reach, e.g. a fatigued muscle: the controller is doing all the gate allows, which is not
+        instability). Unstable: anything not finite; the second half's mean |e| above 30 % of the
+        reference's peak (not following at all); or a growing error, the last quarter's mean |e| above 3
+        times the first quarter's and above 15 % of the peak. A chattering command or a small limit cycle
+        against the floor is not "unstable"; it shows in ``activity_percent``, which tuning penalises.
         """
         if not (np.all(np.isfinite(self.force_n)) and np.all(np.isfinite(self.stimulation))):
             return False
-        start, end = self.window_s
+        start, _ = self.window_s
         inside = self.t_s >= start - 1e-9
-        err = np.abs(self.reference_n[inside] - self.true_force_n[inside])
+        ref, force = self.reference_n[inside], self.true_force_n[inside]
+        out_of_reach = (self.stimulation[inside] >= 0.999 * self.ceiling) & (ref > force)
+        err = np.where(out_of_reach, 0.0, np.abs(ref - force))
         if err.size < 8:
             return True
         peak = float(np.max(self.reference_n))
+        if peak <= 0:
+            return True
         q = err.size // 4
-        if peak > 0 and float(np.mean(err[err.size // 2:])) > 0.3 * peak:
+        if float(np.mean(err[err.size // 2:])) > 0.3 * peak:
             return False
         first, last = float(np.mean(err[:q])), float(np.mean(err[-q:]))
-        return not (last > 3.0 * first and last > 0.5)
+        return not (last > 3.0 * first and last > 0.15 * peak)
 
 
 def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec, duration_s: float,

@@ -162,8 +162,10 @@ def _space(name: str, model: HammersteinModel, period_s: float, base: dict[str, 
             return {**fixed, "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap),
                     "td_r": math.exp(x[2])}
 
-        wc0 = min(5.0, 0.5 / max(tau, 0.02))
-        return np.array([math.log(wc0), math.log(min(25.0, wo_cap)), math.log(400.0)]), [0.7, 0.7, 1.4], build
+        # the TD's r spans three decades (10 .. 1000 on the grid): a slow LAD wants a smooth reference,
+        # a fast one hardly any smoothing
+        wc0 = min(4.0, 0.4 / max(tau, 0.02))
+        return np.array([math.log(wc0), math.log(min(15.0, wo_cap)), math.log(100.0)]), [0.7, 0.7, 2.3], build
     if name == "ladrc":
         def build(x):
             return {**fixed, "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap)}

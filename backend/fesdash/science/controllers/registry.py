@@ -20,7 +20,7 @@ from fesdash.science.controllers.pid import PidController
 #: linear, bandwidth-parametrised ESO and feedback, and both options beyond the paper switched on
 #: (reference-derivative feedforward from the TD, preview by tau).
 HYBRID_ADRC: dict[str, Any] = {
-    "td": True, "td_r": 2850.0, "eso": "linear", "wo": 11.0, "nlsef": "linear", "wc": 3.6,
+    "td": True, "td_r": 5000.0, "eso": "linear", "wo": 9.6, "nlsef": "linear", "wc": 5.8,
     "delayed_input": True, "model_assisted": False, "derivative_feedforward": True, "preview": True,
 }
 #: The paper's published values (sec. 3.2), our reading: fal ESO and fal NLSEF with the one alpha and
