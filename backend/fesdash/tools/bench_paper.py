@@ -315,6 +315,13 @@ def _population_summary(runs: list[dict]) -> dict[str, Any]:
         "no_session_failed": not any("error" in r for r in runs),
     }
     out["errors"] = {r["label"]: r["error"] for r in runs if "error" in r}
+    out["unstable_runs"] = [
+        f"{r['label']} {t['controller']} {t['reference']['kind']} {t['reference']['amplitude']:g} N: "
+        f"mean |e| {t['metrics']['mean']:.3f}" for r in runs for t in r["trials"] if not t["stable"]]
+    out["trials"] = {
+        r["label"]: [[t["controller"], t["reference"]["kind"], t["reference"]["amplitude"],
+                      t["metrics"]["mean"], t["metrics"]["max"], t["stable"]] for t in r["trials"]]
+        for r in runs}
     out["participants"] = [
         {
             "label": r["label"],
