@@ -100,8 +100,9 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
     creeps along the valley where a longer delay trades against a faster LAD. With ``weighted``, a second
     pass weights each sample by the inverse of the force's noise variance, estimated from the first pass
     (``noise.py``: the input disturbance is there only while stimulating). Where the input has steps
-    from rest, the delay is finally refined on the rises just after their onsets (``tau.onset_delay``),
-    which the disturbance has not yet had time to blur, and LAD and IRC are refitted at that delay.
+    from rest, the delay is finally refined, within a sample of the profile's, on the rises just after
+    their onsets (``tau.onset_delay``), which the disturbance has not yet had time to blur, and LAD and
+    IRC are refitted at that delay.
     """
     t0 = time.perf_counter()
     u, y, h, u_top, n_train = _prepare(u, force_n, period_s, alignment, validation_fraction)
@@ -137,9 +138,11 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
                   for k in (d - 1, d + 1) if 0 <= k <= max_delay}
         d_frac = subsample_minimum(d, errors.get(d - 1), chosen.sse, errors.get(d + 1))
     else:
+        # within a sample of the profile's delay: the two estimates err independently, and either alone
+        # has tails (seeds where it is 20 ms off) that the other has not
         def onset(chosen, lad):
             prediction = chosen.coefficients @ filtered_basis(u, chosen.shape, lad, h)
-            return onset_delay(prediction, y, windows, max_delay)
+            return onset_delay(prediction, y, windows, max_delay, bounds=(d_profile - 1, d_profile + 1))
 
         d_on, d_on_frac, _ = onset(chosen, lad)
         if d_on != d:  # refit LAD and IRC at the onset delay, then look once more

@@ -142,7 +142,8 @@ def onset_windows(u: np.ndarray, period_s: float, max_delay: int, rows_limit: in
 
 
 def onset_delay(prediction: np.ndarray, y: np.ndarray, windows: list[tuple[np.ndarray, np.ndarray]],
-                max_delay: int, noise_floor: float = 1e-4) -> tuple[int, float, np.ndarray]:
+                max_delay: int, noise_floor: float = 1e-4,
+                bounds: tuple[int, int] | None = None) -> tuple[int, float, np.ndarray]:
     """The delay that best fits the fitted model's rise to the measured one just after the steps from rest.
 
     ``prediction`` is the fitted model's force without delay. Each rise gets its own gain, so that the
@@ -151,7 +152,8 @@ def onset_delay(prediction: np.ndarray, y: np.ndarray, windows: list[tuple[np.nd
     curve far more than one near its top. Just after onset the force has just left rest and the
     disturbance (which acts only while stimulation is on) has had little time to build up, whereas over
     the whole record its slow wander biases the LAD by a few percent, and the delay of a whole-record fit
-    trades against that. Returns (delay, sub-sample delay, weighted errors per delay).
+    trades against that. ``bounds`` (inclusive) restricts the delays chosen from. Returns (delay,
+    sub-sample delay, weighted errors per delay).
     """
     weights = []
     for _, hold in windows:
@@ -171,7 +173,8 @@ def onset_delay(prediction: np.ndarray, y: np.ndarray, windows: list[tuple[np.nd
             r = yw - g * p
             total += weight * float(r @ r)
         errors[d] = total
-    d = int(np.argmin(errors))
+    lo, hi = (0, max_delay) if bounds is None else (max(0, bounds[0]), min(max_delay, bounds[1]))
+    d = lo + int(np.argmin(errors[lo:hi + 1]))
     e_m = errors[d - 1] if d > 0 else None
     e_p = errors[d + 1] if d < max_delay else None
     return d, subsample_minimum(d, e_m, errors[d], e_p), errors
