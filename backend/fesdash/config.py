@@ -58,17 +58,17 @@ class Settings(BaseSettings):
     virtual_participant: str = Field("paper", description="A preset name or a JSON file (DESIGN.md s. 5).")
     virtual_speed: float = Field(1.0, description="Virtual clock speed: 1 real time, 0 as fast as possible.")
     # Server (engineer D): accounts, sessions, static files.
-    session_idle_timeout_s: float = Field(1800.0, gt=0, description="Log-in session ends after this idle time.")
-    session_absolute_timeout_s: float = Field(43200.0, gt=0, description="Log-in session ends this long after "
-                                              "log-in, whatever the activity.")
+    session_idle_timeout_s: float = Field(1800.0, gt=0, description="Log-in ends after this idle time.")
+    session_absolute_timeout_s: float = Field(43200.0, gt=0, description="Log-in ends this long after it "
+                                              "began, whatever the activity.")
     cookie_secure: bool = Field(False, description="Mark the session cookie Secure (set behind a TLS proxy).")
-    login_max_failures: int = Field(5, ge=1, description="Failed log-ins per user and address before a pause.")
+    login_max_failures: int = Field(5, ge=1, description="Failed log-ins per name and address, then a pause.")
     login_window_s: float = Field(300.0, gt=0, description="Window over which failed log-ins are counted.")
     allowed_origins: str = Field("", description="Extra Origins accepted on the WebSocket, comma separated "
                                  "(the server's own host is always accepted).")
     frontend_dir: Path | None = Field(None, description="Static files of the dashboard; default: frontend/ "
                                       "next to backend/.")
-    fit_workers: int = Field(1, ge=1, le=8, description="Worker processes for identification fits and tuning.")
+    fit_workers: int = Field(1, ge=1, le=8, description="Worker processes for fits, tuning and previews.")
 
     @field_validator("port")
     @classmethod

@@ -68,4 +68,4 @@ def test_unauthenticated_run_gets_401_everywhere_but_the_open_routes(station_api
 
     for op in _operations(station_api.app):
         _run(op, {}, check)
-    assert ANONYMOUS <= seen and len(seen) >= 40
+    assert seen >= ANONYMOUS and len(seen) >= 40
