@@ -91,3 +91,20 @@ export function downloadText(filename, text, type = "application/json") {
   a.remove();
   setTimeout(() => URL.revokeObjectURL(url), 1000);
 }
+
+// Progress for anything that may take longer than a second: an indeterminate bar and the seconds so far,
+// in `el`, until the returned function is called.
+export function busy(el, text) {
+  const started = performance.now();
+  const label = h("span", {}, text);
+  const bar = h("progress", { "aria-label": text });
+  el.replaceChildren(h("span", { class: "busy", role: "status" }, bar, " ", label));
+  el.className = "msg msg-info";
+  const timer = setInterval(() => {
+    label.textContent = `${text} ${Math.round((performance.now() - started) / 1000)} s`;
+  }, 1000);
+  return () => {
+    clearInterval(timer);
+    el.replaceChildren();
+  };
+}

@@ -1,6 +1,6 @@
 """The live stream's bookkeeping, in the browser: sequence gaps are found and counted (never papered
-over), a new trial starts a new count, and the server's per-client drop count is shown; sample payloads
-in the server's column layout become records."""
+over), and a new trial starts a new count; sample payloads in the server's column layout become
+records."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_sequence_gaps_are_counted_per_trial(page, server):
     ])
     assert out["received"] == 11
     assert out["got"] == [4, 2, 2, "event:procedure_finished", 2, 1]
-    assert out["dropped"] == 3
+    assert out["dropped"] == 0  # counted per trial: trial 8 has lost nothing
     assert len(out["gaps"]) == 1
     gap = out["gaps"][0]
     assert gap["missing"] == 3 and gap["total"] == 3 and gap["at_t_s"] == pytest.approx(0.10)

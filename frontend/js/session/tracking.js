@@ -3,7 +3,7 @@
 
 import { api } from "../api.js";
 import { metricsTable } from "../metrics.js";
-import { field, fmt, h, message, withButton } from "../dom.js";
+import { busy, field, fmt, h, message, withButton } from "../dom.js";
 import { describeReference } from "./tuning.js";
 
 export function notesForm(trial, onSaved) {
@@ -45,7 +45,13 @@ export function create({ sessionId, reload, tuning }) {
 
   go.addEventListener("click", () => withButton(go, msg, async () => {
     resultBox.replaceChildren();
-    const { trial_id: trialId } = await api.post(`/sessions/${sessionId}/tracking`, tuning.spec());
+    const done = busy(msg, "Starting the trial…");
+    let trialId;
+    try {
+      ({ trial_id: trialId } = await api.post(`/sessions/${sessionId}/tracking`, tuning.spec()));
+    } finally {
+      done();
+    }
     shownTrial = null;
     pending = trialId;
     await reload();

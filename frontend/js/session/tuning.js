@@ -6,7 +6,7 @@ import { api } from "../api.js";
 import { modelFmax } from "../model.js";
 import { CONFIG, finiteMax, plotly, trialLayout, trialTraces } from "../plots.js";
 import { toRecords } from "../samples.js";
-import { field, fmt, h, message, withButton } from "../dom.js";
+import { busy, field, fmt, h, message, withButton } from "../dom.js";
 import { metricsTable } from "../metrics.js";
 
 const PREVIEW_MAX_S = 120;
@@ -82,11 +82,17 @@ export function create({ sessionId, onChange }) {
 
   go.addEventListener("click", () => withButton(go, msg, async () => {
     const s = spec();
-    message(msg, "Simulating…", "info");
+    // The first design for a new model (the tuner) takes a while; show that something is happening.
+    const done = busy(msg, "Designing the controller for this model and simulating…");
     // The preview runs on this session's identified model, the one the station designs the controller for,
     // over at most the first PREVIEW_MAX_S of the trial (the server's limit for a simulation).
     const previewS = Math.min(s.duration_s, PREVIEW_MAX_S);
-    const result = await api.post("/simulate", { ...s, duration_s: previewS, session_id: sessionId });
+    let result;
+    try {
+      result = await api.post("/simulate", { ...s, duration_s: previewS, session_id: sessionId });
+    } finally {
+      done();
+    }
     const samples = toRecords(result.samples || result.run || result.trial || result);
     const fMax = modelFmax(model) || finiteMax(samples.map((x) => x.force_n), 30);
     plotly().react(plotEl, trialTraces(samples), trialLayout({
