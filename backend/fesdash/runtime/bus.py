@@ -159,6 +159,7 @@ class SampleBus:
             self._thread.join(timeout_s)
 
     def stats(self) -> dict:
-        return {"seq": self.seq, "dropped_batches": self.dropped_batches,
+        dropped = self.dropped_batches + sum(getattr(s, "dropped_batches", 0) for s in self.sinks)
+        return {"seq": self.seq, "dropped_batches": dropped,
                 "dropped_samples": self.dropped_samples, "sink_errors": self.sink_errors,
                 "pending_batches": self._pending_batches}

@@ -26,11 +26,14 @@ import logging
 import os
 import select
 import signal
+import struct
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from typing import Any
 
 from fesdash.runtime.bus import SampleBus
@@ -73,28 +76,90 @@ def resolve_opener(config: ControlConfig) -> Any:
 
 
 class PipeSink:
-    """The control process's only sink: everything to the web process over the data pipe."""
+    """The control process's only sink: everything to the web process over the data pipe, written by
+    the tick itself without ever blocking it.
 
-    def __init__(self, conn: Connection) -> None:
+    Each message is pickled into a frame that ``Connection.recv`` reads on the other side, queued, and
+    written with non-blocking ``os.write`` calls (what does not fit in the pipe now is written on the next
+    occasion: the loop waits for the pipe to become writable between ticks). There is no delivery thread
+    in the control process on purpose: a second Python thread holding the GIL while the OS preempts it
+    (the web process keeps both cores busy) makes the loop wait for it, measured at up to 100 ms. When the
+    web process falls behind by more than ``max_bytes``, the oldest sample batches not yet started are
+    dropped and counted; events and status are never dropped. ``lossless`` (speed 0) waits instead.
+    """
+
+    def __init__(self, conn: Connection, max_bytes: int = 4_000_000, lossless: bool = False) -> None:
         self.conn = conn
+        self.fd = conn.fileno()
+        os.set_blocking(self.fd, False)
+        self.max_bytes = max_bytes
+        self.lossless = lossless
         self.broken = False
+        self.dropped_batches = 0
+        self._queue: deque[tuple[str, bytes]] = deque()
+        self._queued_bytes = 0
+        self._current = memoryview(b"")
 
-    def _send(self, message: tuple) -> None:
+    @property
+    def pending(self) -> bool:
+        return bool(self._current) or bool(self._queue)
+
+    def _send(self, kind: str, message: tuple) -> None:
         if self.broken:
             return
-        try:
-            self.conn.send(message)
-        except (BrokenPipeError, EOFError, OSError):
-            self.broken = True
+        payload = ForkingPickler.dumps(message)
+        frame = struct.pack("!i", len(payload)) + bytes(payload)
+        self._queue.append((kind, frame))
+        self._queued_bytes += len(frame)
+        self.flush()
+        while self._queued_bytes > self.max_bytes and not self.broken:
+            if self.lossless:
+                select.select([], [self.fd], [], 0.1)
+                self.flush()
+                continue
+            for i, (k, f) in enumerate(self._queue):
+                if k == "samples":
+                    del self._queue[i]
+                    self._queued_bytes -= len(f)
+                    self.dropped_batches += 1
+                    break
+            else:
+                break
+
+    def flush(self) -> None:
+        """Write as much as the pipe takes now."""
+        while not self.broken:
+            if not self._current:
+                if not self._queue:
+                    return
+                _, frame = self._queue.popleft()
+                self._queued_bytes -= len(frame)
+                self._current = memoryview(frame)
+            try:
+                n = os.write(self.fd, self._current)
+            except BlockingIOError:
+                return
+            except OSError:  # the web process went away
+                self.broken = True
+                self._queue.clear()
+                return
+            self._current = self._current[n:]
+
+    def drain(self, timeout_s: float) -> None:
+        """Before exiting: wait (bounded) until everything is written."""
+        deadline = time.perf_counter() + timeout_s
+        while self.pending and not self.broken and time.perf_counter() < deadline:
+            select.select([], [self.fd], [], 0.05)
+            self.flush()
 
     def on_samples(self, batch: list[dict]) -> None:
-        self._send(("samples", batch))
+        self._send("samples", ("samples", batch))
 
     def on_event(self, event: dict) -> None:
-        self._send(("event", event))
+        self._send("event", ("event", event))
 
     def on_status(self, status: dict) -> None:
-        self._send(("status", status))
+        self._send("status", ("status", status))
 
 
 class ControlLoop:
@@ -108,8 +173,16 @@ class ControlLoop:
         self.estop_counter = estop_counter
         self._estops_seen = estop_counter.value if estop_counter is not None else 0
         self.in_thread = in_thread
-        self.sink = PipeSink(data_conn)
-        self.bus = SampleBus([self.sink], batch_s=config.batch_s, lossless=config.speed == 0)
+        self.realtime: dict = {}
+        if config.realtime and config.speed > 0 and not in_thread:
+            # First, before anything else: threads inherit the core and the scheduling policy.
+            self.realtime = tune_for_realtime()
+            # Any other thread (there is none of ours) would share the GIL: let the loop thread take it
+            # back within 0.1 ms instead of the default 5 ms.
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
+            self.realtime["switch_interval_s"] = SWITCH_INTERVAL_S
+        self.sink = PipeSink(data_conn, lossless=config.speed == 0)
+        self.bus = SampleBus([self.sink], batch_s=config.batch_s, deliver="inline")
         wall = config.period_s / config.speed if config.speed > 0 else config.period_s
         self.station = Station(config.period_s, self.bus, resolve_opener(config), wall_period_s=wall,
                                slew_per_s=config.slew_per_s, ramp_down_s=config.ramp_down_s,
@@ -121,7 +194,7 @@ class ControlLoop:
         self._parent = os.getppid()
         self._last_status = 0.0
         self._status_key: tuple = ()
-        self.realtime: dict = {}
+        self.station.realtime = self.realtime
         self._cmd_fd = cmd_conn.fileno()
         self._fds = [estop_conn.fileno(), self._cmd_fd]
 
@@ -171,18 +244,28 @@ class ControlLoop:
         with contextlib.suppress(BrokenPipeError, OSError):
             self.cmd_conn.send(reply)
         self._push_status(force=True)
-        if time.perf_counter() - started > self.config.period_s and not self.station.armed:
+        took = time.perf_counter() - started
+        slowest = self.realtime.setdefault("slowest_command", {"name": None, "ms": 0.0})
+        if took * 1e3 > slowest["ms"]:
+            slowest.update(name=name, ms=round(took * 1e3, 3))
+        if took > self.config.period_s and not self.station.armed:
             self.pacer.resync()  # a slow command while idle (opening devices) is not a late tick
 
     def io(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for e-stops and commands, and take them (e-stops first)."""
         self._take_estops()
+        sink = self.sink
+        if sink.pending:
+            sink.flush()
         # select.select, not multiprocessing.connection.wait: the latter polls in whole milliseconds
         # (rounded up), which would make every tick up to 1 ms late; select takes microseconds.
         try:
-            ready, _, _ = select.select(self._fds, [], [], max(0.0, timeout_s))
+            ready, writable, _ = select.select(self._fds, [sink.fd] if sink.pending else [], [],
+                                               max(0.0, timeout_s))
         except (OSError, ValueError):
-            ready = [self._cmd_fd]
+            ready, writable = [self._cmd_fd], []
+        if writable:
+            sink.flush()
         if ready:
             self._take_estops()
             if self._cmd_fd in ready and self.running:
@@ -210,13 +293,6 @@ class ControlLoop:
 
     # ------------------------------------------------------------------------------------ loop
     def run(self) -> None:
-        if self.config.realtime and self.config.speed > 0 and not self.in_thread:
-            self.realtime = tune_for_realtime()
-            # The bus's delivery thread shares this process's GIL: let the loop thread take it back
-            # within 0.1 ms of its deadline instead of the default 5 ms.
-            sys.setswitchinterval(SWITCH_INTERVAL_S)
-            self.realtime["switch_interval_s"] = SWITCH_INTERVAL_S
-        self.station.realtime = self.realtime
         gc.collect()
         gc.freeze()
         speed0 = self.config.speed == 0
@@ -247,6 +323,7 @@ class ControlLoop:
             self.station.emit("shutdown", f"The control process stopped: {self.exit_reason}.")
         self._push_status(force=True)
         self.bus.close(timeout_s=2.0)
+        self.sink.drain(timeout_s=2.0)
 
 
 def _preload() -> None:
