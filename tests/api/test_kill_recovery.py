@@ -117,6 +117,21 @@ def test_sigkill_mid_trial_leaves_an_interrupted_trial_with_its_samples(tmp_path
         assert ts[-1] >= t_kill - 0.5, (ts[-1], t_kill)
         assert trial["sample_count"] == len(seqs)
         assert c.get(f"/api/sessions/{sid}").json()["status"] == "closed"
+        # `fesdash estop` on the station, without credentials, latches the e-stop of the running server.
+        out = subprocess.run([exe, "estop", "--url", base], env=env, capture_output=True, text=True,
+                             timeout=30)
+        assert out.returncode == 0, out.stderr
+        deadline = time.monotonic() + 5
+        while c.get("/api/runtime").json()["state"] != "estop" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert c.get("/api/runtime").json()["state"] == "estop"
     finally:
         proc.terminate()
         proc.wait(timeout=20)
+
+
+def test_estop_cli_says_when_no_dashboard_answers(capsys):
+    from fesdash.cli import main
+
+    assert main(["estop", "--url", f"http://127.0.0.1:{free_port()}", "--timeout", "1"]) == 1
+    assert "emergency switch" in capsys.readouterr().err
