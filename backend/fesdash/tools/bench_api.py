@@ -135,7 +135,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         result["export_csv_s"]["bytes"] = csv_ms["bytes"]
         result.update(asyncio.run(_live(api, base, token, args)))
         result["goals"] = GOALS
-        result["met"] = {"latency_p95_ms": result["latency_ms"]["p95"] <= GOALS["latency_p95_ms"],
+        expected = args.clients * args.seconds / 0.01
+        complete = result["latency_ms"]["samples_received"] >= 0.9 * expected
+        result["latency_ms"]["samples_expected"] = int(expected)
+        latency_ok = complete and result["latency_ms"]["p95"] <= GOALS["latency_p95_ms"]
+        result["met"] = {"latency_p95_ms": latency_ok,
                          "list_trials_ms": result["list_trials_ms"]["p50"] <= GOALS["list_trials_ms"],
                          "export_csv_s": result["export_csv_s"]["p50"] <= GOALS["export_csv_s"]}
         return result
@@ -218,7 +222,9 @@ async def _live(api, base: str, token: str, args: argparse.Namespace) -> dict[st
                            "max": round(max(latencies), 2) if latencies else None,
                            "clients": args.clients, "reference": "above the fastest record",
                            "samples_received": received, "sequence_gaps": gaps},
-            "loop_during_stream": loop}
+            "loop_during_stream": loop,
+            "trial": {"status": record.get("status"), "reason": record.get("reason"),
+                      "samples": record.get("sample_count")}}
 
 
 def format_text(result: dict[str, Any]) -> str:
@@ -229,6 +235,8 @@ def format_text(result: dict[str, Any]) -> str:
         f"p50 {lat['p50']} ms, p95 {lat['p95']} ms, max {lat['max']} ms (above the fastest record), "
         f"{lat['samples_received']} samples received, {lat['sequence_gaps']} sequence gaps",
         f"control loop meanwhile: {json.dumps(loop)}",
+        f"the streamed trial: {json.dumps(result.get('trial'))} "
+        f"({lat['samples_received']} of {lat.get('samples_expected')} samples expected)",
         f"GET /api/trials?limit=100 with {lst['trials_in_store']} trials: p50 {lst['p50']} ms, "
         f"p95 {lst['p95']} ms",
         f"GET /api/trials?limit=1000: p50 {result['list_trials_1000_ms']['p50']} ms",
