@@ -3,8 +3,9 @@
 ``realtime_factor`` is simulated time over CPU time (``time.process_time``) for the sine 15 N / 8 s trial
 (16 s, 1600 ticks) on the paper participant with its disturbance, the median of ``--repeats`` runs, for
 ``hybrid-adrc`` (the key ``realtime_factor``; the issue asks for at least 1000) and for every controller.
-``tuning_s`` is the wall time of one ``tune()`` per tunable controller on the paper participant's model
-(the issue asks for under 60 s); ``--no-tuning`` skips it.
+``tuning_s`` is the CPU and the wall time of one ``tune()`` per tunable controller on the paper
+participant's model (the issue asks for under 60 s; the wall time grows with the machine's load, the CPU
+time does not); ``--no-tuning`` skips it.
 """
 
 from __future__ import annotations
@@ -62,9 +63,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if not getattr(args, "no_tuning", False):
         tuning = {}
         for name in ("hybrid-adrc", "pid", "ladrc", "pid-plain"):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = tune(name, spec.model, PERIOD_S, tolerated_max=spec.tolerated_max)
-            tuning[name] = {"wall_s": round(time.perf_counter() - t0, 2), "evaluations": res.evaluations,
+            tuning[name] = {"wall_s": round(time.perf_counter() - t0, 2),
+                            "cpu_s": round(time.process_time() - c0, 2), "evaluations": res.evaluations,
                             "trials": res.evaluations * len(PERTURBATIONS) * len(TUNING_REFERENCES),
                             "cost_n": round(res.cost_n, 4)}
         result["tuning_s"] = tuning
@@ -85,6 +87,6 @@ def format_text(result: dict[str, Any]) -> str:
     if "tuning_s" in result:
         lines.append("tuning on the paper participant's model (target < 60 s):")
         for name, t in result["tuning_s"].items():
-            lines.append(f"  {name:<18}{t['wall_s']:>7.1f} s  {t['evaluations']} candidates, "
-                         f"{t['trials']} trials")
+            lines.append(f"  {name:<18}{t['cpu_s']:>7.1f} s CPU, {t['wall_s']:>7.1f} s wall, "
+                         f"{t['evaluations']} candidates, {t['trials']} trials")
     return "\n".join(lines)
