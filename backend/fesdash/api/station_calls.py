@@ -42,6 +42,11 @@ def restart_station(ctx: AppContext) -> None:
             return
         try:
             station.restart()
+            with ctx.session_factory() as db:  # the sessions of the old process are gone with it
+                from fesdash.store.repositories import sessions as sessions_repo
+
+                sessions_repo.close_open_sessions(db)
+                db.commit()
         except Exception as exc:
             raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
                                 f"the control process had stopped and could not be restarted: {exc}"

@@ -48,6 +48,8 @@ class StationEvents:
             audit.record(db, AUDITED[kind], target=f"trial:{trial_id}" if trial_id is not None else None,
                          details=jsonable(details))
         if trial_id is None:
+            if kind == "fault" and self.ctx.station is not None and not self.ctx.station.alive:
+                self._control_process_died(db, event.get("reason") or "the control process stopped")
             return
         trial = trials_repo.get_trial(db, int(trial_id))
         if trial is None or trial.status != "running":
@@ -61,6 +63,14 @@ class StationEvents:
                                      metrics=jsonable(result["metrics"]) if result.get("metrics") else None)
             if trial.kind == "max_voltage_test" and result.get("tolerated_max") is not None:
                 self._keep_tolerated_max(db, trial, result)
+
+    def _control_process_died(self, db: Session, reason: str) -> None:
+        """Its trials end ``aborted`` with their samples (nothing stimulates without the process)."""
+        for trial in trials_repo.running_trials(db):
+            if trial.kind == "identification" and (trial.result or {}).get("phase") == "fitting":
+                continue  # the experiment is complete; only the fit is running, in the worker pool
+            trials_repo.finish_trial(db, trial, "aborted", reason=reason)
+            trials_repo.add_event(db, trial.id, "fault", None, reason, {})
 
     def _finished(self, db: Session, trial: Any, result: Mapping[str, Any], event: Mapping[str, Any]) -> None:
         if trial.kind == "max_voltage_test":

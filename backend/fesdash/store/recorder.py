@@ -133,17 +133,25 @@ class Recorder:
         return chunks
 
     def _write(self, trial_ids: list[int]) -> None:
-        if not trial_ids:
-            return
-        with self._sessions() as db:
-            for trial_id in trial_ids:
-                records = self._pending.pop(trial_id, [])
-                self._pending_since.pop(trial_id, None)
-                for chunk in self._split(records):
-                    trials_repo.add_chunk(db, trial_id, chunk)
-                    self.chunks_written += 1
-                    self.samples_written += len(chunk)
-            db.commit()
+        """One transaction per trial, so that a trial the store does not know (deleted meanwhile) costs
+        only its own samples."""
+        for trial_id in trial_ids:
+            records = self._pending.pop(trial_id, [])
+            self._pending_since.pop(trial_id, None)
+            if not records:
+                continue
+            chunks = self._split(records)
+            try:
+                with self._sessions() as db:
+                    for chunk in chunks:
+                        trials_repo.add_chunk(db, trial_id, chunk)
+                    db.commit()
+            except Exception:
+                self.errors += 1
+                log.exception("recorder could not write %d samples of trial %s", len(records), trial_id)
+                continue
+            self.chunks_written += len(chunks)
+            self.samples_written += len(records)
 
     def _event(self, event: Mapping[str, Any]) -> None:
         trial_id = event.get("trial_id")

@@ -63,7 +63,7 @@ def _virtual_participant(ctx, value: str | dict | None) -> dict:  # noqa: ANN001
         source = value
     try:
         return load_participant(source).to_json()
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
         raise HTTPException(422, f"virtual_participant: {exc}") from None
 
 
