@@ -57,21 +57,33 @@ class LatenessStats:
 
     def percentile_s(self, q: float) -> float:
         """The ``q``-th percentile (0..100) of lateness, seconds (0 with no ticks)."""
+        return self.percentiles_s((q,))[0]
+
+    def percentiles_s(self, qs: tuple[float, ...]) -> list[float]:
+        """Several percentiles (ascending ``qs``) in one pass over the histogram."""
         if self.ticks == 0:
-            return 0.0
-        rank = q / 100.0 * self.ticks
+            return [0.0 for _ in qs]
+        out = []
+        ranks = [q / 100.0 * self.ticks for q in qs]
+        j = 0
         seen = 0
         for i, c in enumerate(self.counts):
+            if not c:
+                continue
             seen += c
-            if seen >= rank and c:
+            while j < len(ranks) and seen >= ranks[j]:
                 edge = 0.0 if i == 0 else _FLOOR_S * 10 ** (i / _BINS_PER_DECADE)
-                return min(edge, self.max_s)
-        return self.max_s
+                out.append(min(edge, self.max_s))
+                j += 1
+            if j == len(ranks):
+                return out
+        return out + [self.max_s] * (len(ranks) - j)
 
     def to_json(self) -> dict:
+        p50, p99 = self.percentiles_s((50, 99))
         return {"ticks": self.ticks, "overruns": self.overruns,
-                "lateness_ms": {"p50": round(self.percentile_s(50) * 1e3, 4),
-                                "p99": round(self.percentile_s(99) * 1e3, 4),
+                "lateness_ms": {"p50": round(p50 * 1e3, 4),
+                                "p99": round(p99 * 1e3, 4),
                                 "max": round(self.max_s * 1e3, 4),
                                 "mean": round(self.sum_s / self.ticks * 1e3, 4) if self.ticks else 0.0}}
 

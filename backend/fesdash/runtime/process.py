@@ -194,6 +194,8 @@ class ControlLoop:
         self._parent = os.getppid()
         self._last_status = 0.0
         self._status_key: tuple = ()
+        self._longest_tick_s = 0.0
+        self._longest_wait_over_s = 0.0
         self.station.realtime = self.realtime
         self._cmd_fd = cmd_conn.fileno()
         self._fds = [estop_conn.fileno(), self._cmd_fd]
@@ -243,7 +245,7 @@ class ControlLoop:
                                      500))
         with contextlib.suppress(BrokenPipeError, OSError):
             self.cmd_conn.send(reply)
-        self._push_status(force=True)
+        self._push_status()  # the reply carries the status already; a changed state is pushed at once
         took = time.perf_counter() - started
         slowest = self.realtime.setdefault("slowest_command", {"name": None, "ms": 0.0})
         if took * 1e3 > slowest["ms"]:
@@ -259,11 +261,16 @@ class ControlLoop:
             sink.flush()
         # select.select, not multiprocessing.connection.wait: the latter polls in whole milliseconds
         # (rounded up), which would make every tick up to 1 ms late; select takes microseconds.
+        t_wait = time.perf_counter()
         try:
             ready, writable, _ = select.select(self._fds, [sink.fd] if sink.pending else [], [],
                                                max(0.0, timeout_s))
         except (OSError, ValueError):
             ready, writable = [self._cmd_fd], []
+        over = time.perf_counter() - t_wait - timeout_s
+        if over > self._longest_wait_over_s:   # how much longer than asked the OS kept us waiting
+            self._longest_wait_over_s = over
+            self.realtime["longest_wait_overshoot_ms"] = round(over * 1e3, 3)
         if writable:
             sink.flush()
         if ready:
@@ -309,8 +316,13 @@ class ControlLoop:
                 if not self.running:
                     break
                 self._take_estops()
+                t_tick = time.perf_counter()
                 station.tick(k, lateness, overrun)
                 self._push_status()
+                took = time.perf_counter() - t_tick
+                if took > self._longest_tick_s:
+                    self._longest_tick_s = took
+                    self.realtime["longest_tick_ms"] = round(took * 1e3, 3)
         finally:
             self._shutdown()
 
