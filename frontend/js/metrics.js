@@ -8,9 +8,10 @@ export const METRIC_DEFINITIONS = [
   ["mode", "N", "most frequent |e|, rounded to 0.01 N, smallest on ties (Tables 2–5)"],
   ["std", "N", "standard deviation of |e| on the window (Tables 2–5)"],
   ["rmse", "N", "root mean square of e on the window (added; not in the paper)"],
-  ["overshoot", "N", "largest force above the reference after the first crossing (added)"],
-  ["rise_time_s", "s", "time from 10 % to 90 % of a step (added)"],
-  ["settling_time_s", "s", "time after which |e| stays within the settling band (added)"],
+  // overshoot, rise and settling time are computed on the whole trial (science/metrics.py)
+  ["overshoot", "%", "peak force above the step, in percent of the step; steps only (added)"],
+  ["rise_time_s", "s", "time from 10 % to 90 % of the step; steps only (added)"],
+  ["settling_time_s", "s", "from the step until |e| stays within 5 % of it; steps only (added)"],
 ];
 
 export function metricsTable(metrics, caption = "Error statistics") {
@@ -18,7 +19,8 @@ export function metricsTable(metrics, caption = "Error statistics") {
   const win = metrics.window_s;
   const rows = METRIC_DEFINITIONS.map(([key, unit, def]) =>
     h("tr", {}, h("th", { scope: "row" }, key), h("td", { class: "num", dataset: { metric: key } },
-      fmt(metrics[key], 3, unit)), h("td", { class: "def" }, def)));
+      metrics[key] == null && key.match(/overshoot|time/) ? "– (not a step)" : fmt(metrics[key], unit === "%" ? 1 : 3, unit)),
+    h("td", { class: "def" }, def)));
   return h("table", { class: "data metrics" },
     h("caption", {}, caption + (Array.isArray(win) ? `: steady-state window ${fmt(win[0], 1)}–${fmt(win[1], 1)} s`
       : "")),

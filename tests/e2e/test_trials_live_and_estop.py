@@ -9,6 +9,7 @@ through the API; the controller is designed once for its model):
 from __future__ import annotations
 
 import re
+import threading
 import time
 
 import pytest
@@ -155,15 +156,32 @@ def test_escape_key_stops_a_trial_within_one_second(page, server, prepared):
             }
           }).observe(el, {attributes: true});
         }""")
+        # The station's intensity, polled beside the browser: the first zero answer bounds the time to zero.
+        readings: list[tuple[float, float]] = []
+        stop_polling = threading.Event()
+
+        def poll() -> None:
+            with server.client() as p:
+                while not stop_polling.is_set():
+                    value = flows.station(p)["intensity"]
+                    readings.append((time.monotonic(), value))
+                    time.sleep(0.03)
+
+        poller = threading.Thread(target=poll, daemon=True)
+        poller.start()
         pressed = time.monotonic()
         page.keyboard.press("Escape")
         expect(state).to_have_attribute("data-state", "estop", timeout=1000)
         expect(state).to_contain_text("E-STOP latched")
-        while flows.station(c)["intensity"] != 0.0:
-            assert time.monotonic() - pressed < 1.0, "stimulation not at zero within 1 s of the key"
+        deadline = time.monotonic() + 5
+        while not any(v == 0.0 and t > pressed for t, v in readings) and time.monotonic() < deadline:
             time.sleep(0.01)
-        zero_s = time.monotonic() - pressed
-        assert zero_s < 1.0
+        stop_polling.set()
+        poller.join(timeout=10)
+        zero_s = min(t for t, v in readings if v == 0.0 and t > pressed) - pressed
+        after = [(round(t - pressed, 3), v) for t, v in readings if t > pressed - 0.2][:40]
+        assert zero_s < 1.0, (f"stimulation not at zero within 1 s of the key ({zero_s:.2f} s); "
+                              f"page: {page.evaluate('window.__estopTimes')}; readings: {after}")
         times = page.evaluate("window.__estopTimes")
         assert 0 <= times["shown"] - times["key"] < 1000, times
         print(f"e-stop key: E-STOP on screen after {times['shown'] - times['key']:.0f} ms, "

@@ -102,7 +102,7 @@ export function create({ sessionId, reload }) {
   const el = h("div", {},
     h("p", {}, "The station stimulates with a designed input below the tolerated maximum and fits the " +
       "recruitment curve (IRC), the activation dynamics (LAD) and the delay."),
-    field("Mode", mode), go, why, msg, summary, fitBox, h("div", { class: "grid-2" }, ircPlot, fitPlot));
+    field("Mode", mode), go, why, msg, summary, fitBox, ircPlot, fitPlot);
 
   return {
     id: "identification",

@@ -17,7 +17,7 @@ import * as identification from "./identification.js";
 import * as tuning from "./tuning.js";
 import * as tracking from "./tracking.js";
 
-const STATUS_ICON = { done: "✔", running: "⚡", available: "○", locked: "🔒" };
+const STATUS_ICON = { done: "✔", running: "⚡", available: "○", locked: "✕" };
 const list = (page) => (Array.isArray(page) ? page : (page && (page.items || page.trials)) || []);
 
 // The model the station uses for this session: the newest one identified in it (GET /sessions/{id}).

@@ -63,11 +63,11 @@ export function create({ sessionId, reload, tuning }) {
     const head = h("h3", {}, `Trial #${trial.id}: ${p.controller || ""} ` +
       `${p.reference ? describeReference(p.reference) : ""} — ${trial.status}`);
     const reason = trial.reason ? h("p", { class: "msg msg-warning" }, trial.reason) : null;
-    resultBox.replaceChildren(head, reason, metricsTable(trial.metrics),
+    resultBox.replaceChildren(...[head, reason, metricsTable(trial.metrics),
       h("p", {}, h("a", { href: `#/trials/${trial.id}` }, "Review this trial"), " · ",
         h("a", { href: `/api/trials/${trial.id}/samples?format=csv` }, "CSV"), " · ",
         h("a", { href: `/api/trials/${trial.id}/report`, target: "_blank", rel: "noopener" }, "Report")),
-      notesForm(trial));
+      notesForm(trial)].filter(Boolean));
   }
 
   const el = h("div", {}, what, go, why, msg, resultBox);
