@@ -125,11 +125,14 @@ def _faulted_when_killed(client):
 
 
 def test_shutdown_zeroes_and_ends_the_process():
-    c = StationClient(ControlConfig(period_s=0.01, speed=1.0, opener=DOUBLES, realtime=False)).start()
+    c = _start()
     c.open_session("s1", "virtual")
     pid = c.pid
     c.shutdown()
     assert not c.alive and _gone(pid)
+    kinds = c.sink.kinds()
+    assert "session_closed" in kinds and "shutdown" in kinds
+    assert not any(e["kind"] == "fault" for e in c.sink.events)   # a shutdown is not a death
     with pytest.raises(StationRefused):
         c.status_now = c.refresh_status()
 

@@ -58,6 +58,7 @@ class StationClient:
         self._alive = False
         self._worker: Any = None
         self._receiver: threading.Thread | None = None
+        self._closing = False
 
     # ------------------------------------------------------------------------------- lifecycle
     def start(self) -> StationClient:
@@ -89,6 +90,7 @@ class StationClient:
         """Stimulation to zero and the control process gone."""
         if self._worker is None:
             return
+        self._closing = True  # the pipe's end that follows is not a death
         if self._alive:
             with contextlib.suppress(StationRefused):
                 self._command("shutdown", {}, timeout_s=timeout_s)
@@ -103,6 +105,7 @@ class StationClient:
                 conn.close()
         self._alive = False
         self._worker = None
+        self._closing = False
 
     def restart(self) -> StationClient:
         self.shutdown()
@@ -241,7 +244,7 @@ class StationClient:
                     self._cond.notify_all()
             self._deliver(kind, item)
         was_alive, self._alive = self._alive, False
-        if was_alive:
+        if was_alive and not self._closing:
             event = {"kind": "fault", "session_id": self._status.get("session_id"), "trial_id": None,
                      "t_s": self._status.get("t_s"), "reason": _DEAD[0]}
             with self._cond:
