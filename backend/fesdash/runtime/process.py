@@ -174,8 +174,10 @@ class ControlLoop:
         self._estops_seen = estop_counter.value if estop_counter is not None else 0
         self.in_thread = in_thread
         self.realtime: dict = {}
+        # Imports at normal priority: a second of them at real-time priority would starve the core.
+        _preload()
+        opener = resolve_opener(config)
         if config.realtime and config.speed > 0 and not in_thread:
-            # First, before anything else: threads inherit the core and the scheduling policy.
             self.realtime = tune_for_realtime()
             # Any other thread (there is none of ours) would share the GIL: let the loop thread take it
             # back within 0.1 ms instead of the default 5 ms.
@@ -184,11 +186,10 @@ class ControlLoop:
         self.sink = PipeSink(data_conn, lossless=config.speed == 0)
         self.bus = SampleBus([self.sink], batch_s=config.batch_s, deliver="inline")
         wall = config.period_s / config.speed if config.speed > 0 else config.period_s
-        self.station = Station(config.period_s, self.bus, resolve_opener(config), wall_period_s=wall,
+        self.station = Station(config.period_s, self.bus, opener, wall_period_s=wall,
                                slew_per_s=config.slew_per_s, ramp_down_s=config.ramp_down_s,
                                speed=config.speed)
         self.pacer = make_pacer(config.period_s, config.speed)
-        _preload()
         self.running = True
         self.exit_reason = ""
         self._parent = os.getppid()
@@ -261,18 +262,19 @@ class ControlLoop:
             sink.flush()
         # select.select, not multiprocessing.connection.wait: the latter polls in whole milliseconds
         # (rounded up), which would make every tick up to 1 ms late; select takes microseconds.
+        # The data pipe is not waited on for writing: while the web process drains it slowly, "writable"
+        # would return at once again and again, a busy loop at real-time priority that the kernel ends by
+        # throttling the whole core (measured: stalls of 0.4 to 0.9 s at 1 kHz). What is pending is
+        # written at the next occasion instead (every tick and every wait).
         t_wait = time.perf_counter()
         try:
-            ready, writable, _ = select.select(self._fds, [sink.fd] if sink.pending else [], [],
-                                               max(0.0, timeout_s))
+            ready, _, _ = select.select(self._fds, [], [], max(0.0, timeout_s))
         except (OSError, ValueError):
-            ready, writable = [self._cmd_fd], []
+            ready = [self._cmd_fd]
         over = time.perf_counter() - t_wait - timeout_s
         if over > self._longest_wait_over_s:   # how much longer than asked the OS kept us waiting
             self._longest_wait_over_s = over
             self.realtime["longest_wait_overshoot_ms"] = round(over * 1e3, 3)
-        if writable:
-            sink.flush()
         if ready:
             self._take_estops()
             if self._cmd_fd in ready and self.running:
