@@ -5,6 +5,7 @@ pseudo-terminals, coupled through a virtual participant, in real time. It prints
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 
@@ -24,7 +25,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--full-scale-nc", type=float, default=DEFAULT_FULL_SCALE_NC,
                         help="RehaStim2 charge per pulse (us x mA) that is intensity 100 for the participant")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--no-realtime", dest="realtime", action="store_false",
+                        help="do not ask for a real-time priority")
     return parser
+
+
+def _ask_for_realtime() -> str:
+    """The emulators stand in for firmware, whose timing the host's load does not disturb: ask for
+    SCHED_FIFO priority 5, below the control loop's 10 (runtime.loop), best effort. The loop sleeps in
+    select() between samples, so it never holds a core."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+        return "SCHED_FIFO 5"
+    except (OSError, AttributeError):
+        return "default scheduling (no permission for a real-time priority)"
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -40,11 +54,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     # a SIGTERM ends the loop like Ctrl-C does, so the pseudo-terminals are closed (the drivers see a hang-up)
     signal.signal(signal.SIGTERM, _terminate)
+    scheduling = _ask_for_realtime() if args.realtime else "default scheduling"
     clock = MonotonicClock()
     devices = EmulatedDevices(spec, clock, stimulator=args.stimulator, sample_period_s=args.sample_period,
                               seed=args.seed, full_scale_nc=args.full_scale_nc)
     print(f"stimulator ({args.stimulator}): {devices.stimulator_pty.path}")
     print(f"force sensor (line): {devices.sensor_pty.path}")
+    print(f"scheduling: {scheduling}")
     print(f"run: fesdash serve --stimulator {devices.stimulator_spec} --sensor {devices.sensor_spec}",
           flush=True)
     start = clock.now()
