@@ -127,6 +127,7 @@ export class LivePlot {
     this.pending = [];
     this.lastT = null;
     this.frame = null;
+    this.restUntil = 0;
     this.drawn = 0;
     this.trialId = null;
     this.onVisibility = () => {
@@ -185,6 +186,13 @@ export class LivePlot {
   draw() {
     this.frame = null;
     if (document.hidden || !this.pending.length) return;
+    // On a slow machine a redraw can take longer than a frame: leave the page at least twice that time
+    // for everything else (the e-stop's answer, the stream) before the next redraw.
+    if (performance.now() < this.restUntil) {
+      this.schedule();
+      return;
+    }
+    const began = performance.now();
     const batch = this.pending;
     this.pending = [];
     const update = { x: TRACES.map(() => []), y: TRACES.map(() => []) };
@@ -204,6 +212,8 @@ export class LivePlot {
     plotly().extendTraces(this.el, update, TRACES.map((_, i) => i), this.maxPoints);
     this.drawn += batch.length;
     this.el.dataset.drawn = String(this.drawn);
+    const took = performance.now() - began;
+    this.restUntil = took > 8 ? performance.now() + 2 * took : 0;
   }
 
   destroy() {

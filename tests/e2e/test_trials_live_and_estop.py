@@ -111,6 +111,37 @@ def test_points_on_screen_are_the_samples_sent(page, server, prepared):
     assert x1 == pytest.approx(t_end - state["t0"], abs=1e-6)
     assert x1 - x0 == pytest.approx(WINDOW_S, abs=1e-6)
     assert state["yautorange"] is False and state["yrange"][0] == 0
+def test_participant_stop_during_a_trial_ramps_down(page, server, prepared):
+    pid, sid = prepared
+    login(page, ADMIN)
+    page.goto(f"/#/sessions/{sid}")
+    with server.client() as c:
+        r = c.post(f"/api/sessions/{sid}/tracking", json={
+            "controller": "hybrid-adrc", "reference": {"kind": "step", "amplitude": 10}, "duration_s": 600})
+        r.raise_for_status()
+        trial_id = r.json()["trial_id"]
+        stop = page.get_by_role("button", name="Participant asks to stop")
+        expect(stop).to_be_enabled(timeout=10_000)
+        expect(page.locator("#station-state")).to_have_attribute("data-state", "stimulating")
+        stop.click()
+        expect(page.get_by_text("Stopping: stimulation is ramping down.")).to_be_visible()
+        trial = flows.wait_trial(server, trial_id, timeout_s=30)
+        assert trial["status"] in ("aborted", "completed")
+        assert "participant" in (trial["reason"] or "").lower()
+        expect(page.locator("#station-state")).to_have_attribute("data-state", "idle", timeout=10_000)
+        samples = records(c.get(f"/api/trials/{trial_id}/samples?format=json").json())
+        events = c.get(f"/api/trials/{trial_id}").json()["events"]
+        stop_t = next(e["t_s"] for e in events if e["kind"] == "participant_stop")
+        after = [x["stimulation"] for x in samples if x["t_s"] > stop_t]
+        # Ramped down (DESIGN.md section 3: a normal stop reaches zero within about 1 s), not cut, and the
+        # trial keeps its samples to the end of the ramp.
+        assert after[-1] == 0.0
+        assert all(b <= a + 1e-9 for a, b in zip(after, after[1:], strict=False))
+        assert sum(1 for v in after if v > 0) >= 2
+        assert samples[-1]["t_s"] - stop_t <= 1.5
+    expect(stop).to_be_disabled()
+
+
 def _start_long_trial(page, duration_s: float = 600) -> None:
     """The longest trial (600 s of virtual time, a few seconds of wall time at speed 0); its preview
     covers the first 120 s."""
@@ -171,8 +202,11 @@ def test_escape_key_stops_a_trial_within_one_second(page, server, prepared):
         poller.start()
         pressed = time.monotonic()
         page.keyboard.press("Escape")
-        expect(state).to_have_attribute("data-state", "estop", timeout=1000)
+        expect(state).to_have_attribute("data-state", "estop", timeout=5000)  # timed below, in the page
         expect(state).to_contain_text("E-STOP latched")
+        post = page.evaluate("""() => performance.getEntriesByType('resource')
+          .filter(e => e.name.endsWith('/api/estop'))
+          .map(e => ({start: e.startTime, response: e.responseStart, end: e.responseEnd}))""")
         deadline = time.monotonic() + 5
         while not any(v == 0.0 and t > pressed for t, v in readings) and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -180,10 +214,10 @@ def test_escape_key_stops_a_trial_within_one_second(page, server, prepared):
         poller.join(timeout=10)
         zero_s = min(t for t, v in readings if v == 0.0 and t > pressed) - pressed
         after = [(round(t - pressed, 3), v) for t, v in readings if t > pressed - 0.2][:40]
-        assert zero_s < 1.0, (f"stimulation not at zero within 1 s of the key ({zero_s:.2f} s); "
-                              f"page: {page.evaluate('window.__estopTimes')}; readings: {after}")
+        assert zero_s < 1.0, (f"stimulation not at zero within 1 s of the key ({zero_s:.2f} s); page: "
+                              f"{page.evaluate('window.__estopTimes')}; POST: {post}; readings: {after}")
         times = page.evaluate("window.__estopTimes")
-        assert 0 <= times["shown"] - times["key"] < 1000, times
+        assert 0 <= times["shown"] - times["key"] < 1000, (times, post)
         print(f"e-stop key: E-STOP on screen after {times['shown'] - times['key']:.0f} ms, "
               f"stimulation at zero (GET /api/runtime) within {zero_s * 1000:.0f} ms")
         shot(page, "14-estop-latched")
