@@ -202,8 +202,8 @@ def test_coupling_turns_pulses_into_force():
 
 
 def test_command_line_prints_the_ports():
-    out = subprocess.run([sys.executable, "-m", "fesdash.devices.emulators", "--duration", "0.3"],
-                         capture_output=True, text=True, timeout=30)
+    out = subprocess.run([sys.executable, "-m", "fesdash.devices.emulators", "--duration", "0.3",
+                          "--no-realtime"], capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     assert "fesdash serve --stimulator sciencemode2:/dev/pts/" in out.stdout
-    assert "--sensor line:/dev/pts/" in out.stdout
+    assert "--sensor line:/dev/pts/" in out.stdout and "scheduling: default scheduling" in out.stdout
