@@ -250,13 +250,6 @@ class SafetyGate:
             self.stimulation_s += self.period_s
         return GateOutput(out, ceiling, flags)
 
-    def reset_session(self) -> None:
-        """A new session: its own tolerance and stimulation time (the latches stay: only release clears)."""
-        self.tolerated_max = None
-        self.test_ceiling = None
-        self.stimulation_s = 0.0
-        self._dose_reported = False
-
     def limits(self) -> dict:
         ceiling, cause = self._ceiling_and_cause()
         return {"ceiling": ceiling, "ceiling_cause": cause, "device_max": self.device_max, "unit": self.unit,

@@ -1,0 +1,39 @@
+"""What a station holds for one clinical session: its devices, its gate, its input monitor, its checklist."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from fesdash.devices.base import ForceSensor, ParticipantButton, Stimulator
+from fesdash.devices.clock import ManualClock
+from fesdash.runtime.gate import SafetyGate
+from fesdash.runtime.monitor import InputMonitor
+
+
+@dataclass
+class DeviceSet:
+    """What a device opener returns (the same fields as ``devices.factory.DeviceSet``)."""
+
+    stimulator: Stimulator
+    sensor: ForceSensor
+    button: ParticipantButton | None
+    is_virtual: bool
+
+
+#: ``opener(device, participant, clock, period_s) -> DeviceSet``; ``device`` is "virtual" or "serial".
+DeviceOpener = Callable[[str, Any, ManualClock, float], Any]
+
+UNCHANGED: Any = object()
+
+
+class Session:
+    def __init__(self, session_id: str, devices: Any, gate: SafetyGate, monitor: InputMonitor) -> None:
+        self.session_id = session_id
+        self.devices = devices
+        self.gate = gate
+        self.monitor = monitor
+        self.checklist_confirmed = False
+        self.max_voltage_done = False
+        self.button_was_pressed = False
