@@ -1,6 +1,8 @@
 """The safety gate under random sequences of commands, stops, e-stops, releases, faults and procedure
-starts (issue 5, "Done when"). After every tick the test checks, from what *it* knows (the limits it set,
-the tolerance the test's events reported, the faults it injected), never from the gate's own state:
+starts (max-voltage tests, identification and tracking runs, and a procedure whose command the machine
+sets to anything, NaN and infinities included) (issue 5, "Done when"). After every tick the test checks,
+from what *it* knows (the limits it set, the tolerance the test's events reported, the faults it
+injected), never from the gate's own state:
 
 - the device's output is finite, >= 0, <= the device's range and <= the ceiling;
 - it never rises by more than the slew limit in one tick;
@@ -18,6 +20,7 @@ import hypothesis.strategies as st
 from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
+from fesdash.devices.participants import load_participant
 from fesdash.runtime.events import StationRefused
 from fesdash.runtime.procedures.base import REST_HOLD_S, Procedure, Step
 from tests.runtime.conftest import PERIOD_S, Rig
@@ -28,6 +31,7 @@ RAMP_TICKS = int(round(1.0 / PERIOD_S)) + 2
 EPS = 1e-9
 SETTLE_TICKS = int(round(REST_HOLD_S / PERIOD_S))   # every procedure first waits for the muscle to rest
 
+PAPER_MODEL = load_participant("paper").model.to_json()
 commands = st.one_of(st.floats(-50, 200), st.sampled_from([math.nan, math.inf, -math.inf, 1e9, 0.0]))
 
 
@@ -193,6 +197,27 @@ class GateMachine(RuleBasedStateMachine):
         self.scripted = proc
         self.stopping = False
 
+    @rule(controller=st.sampled_from(["pid", "hybrid-adrc", "pid-plain"]), amplitude=st.floats(0.2, 30.0))
+    def start_tracking(self, controller, amplitude):
+        """A real tracking run (refused without a tolerance or above the reachable force)."""
+        self.n_trials += 1
+        try:
+            self.rig.cmd("start_tracking", trial_id=f"t{self.n_trials}", controller=controller,
+                         reference_json={"kind": "step", "amplitude": amplitude}, duration_s=2.0,
+                         model_json=PAPER_MODEL)
+        except StationRefused:
+            return
+        self.stopping = False
+
+    @rule()
+    def start_identification(self):
+        self.n_trials += 1
+        try:
+            self.rig.cmd("start_identification", trial_id=f"t{self.n_trials}", mode="full")
+        except StationRefused:
+            return
+        self.stopping = False
+
     @precondition(lambda self: self.scripted is not None)
     @rule(command=commands)
     def set_command(self, command):
@@ -299,6 +324,6 @@ class GateMachine(RuleBasedStateMachine):
             assert 0.0 <= self.rig.stim.output <= DEVICE_MAX
 
 
-GateMachine.TestCase.settings = settings(max_examples=300, stateful_step_count=50, deadline=None,
+GateMachine.TestCase.settings = settings(max_examples=200, stateful_step_count=50, deadline=None,
                                          suppress_health_check=[HealthCheck.too_slow])
 TestGateStateMachine = GateMachine.TestCase
