@@ -13,6 +13,7 @@ from fesdash.devices.line_protocol.sensor import LineForceSensor
 from fesdash.devices.line_protocol.stimulator import LineStimulator
 from fesdash.devices.participants import load_participant
 from fesdash.devices.sciencemode2.driver import RehaStim2Stimulator
+from fesdash.devices.serial_port import hand_over
 
 
 def test_virtual_by_default():
@@ -82,6 +83,7 @@ def test_serial_devices_through_the_emulators():
         for _ in range(60):  # the handshake completes on the ticks (the device repeats Init every 0.5 s)
             clock.advance(0.01)
             emulated.service()
+            hand_over(devices.stimulator._port, devices.sensor._port)
             devices.stimulator.keep_alive()
             devices.sensor.read_latest()
             emulated.service()

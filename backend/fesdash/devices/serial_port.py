@@ -15,6 +15,7 @@ milliseconds for the driver's buffer, never longer (``write_timeout``), then cou
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import termios
@@ -65,8 +66,18 @@ def is_pseudo_terminal(url: str) -> bool:
 
 def read_available(port: serial.SerialBase, what: str) -> bytes:
     """Whatever has arrived, without waiting; a vanished port becomes a :class:`DeviceError`."""
-    # read() with timeout 0 polls (select) rather than asking in_waiting, so that a port whose other end
-    # vanished (EIO on a pseudo-terminal, an unplugged USB adapter) is reported instead of looking quiet.
+    # On a native port, ask the line discipline how much it holds (TIOCINQ) and read only that: select()
+    # and read() on an empty tty wait for the kernel's flip-buffer worker, which on a loaded machine can take
+    # tens of milliseconds, and the tick must not wait. Bytes the worker has not handed over yet come on a
+    # later tick. A vanished port (a hung-up pseudo-terminal, an unplugged USB adapter) fails the ioctl with
+    # EIO and is reported. URL handlers (socket://, loop://) are polled with read(), timeout 0.
+    if type(port).__name__ in _LOCKABLE:
+        try:
+            waiting = port.in_waiting
+            return port.read(waiting) if waiting else b""
+        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+            raise DeviceError(f"{what}: the serial connection was lost "
+                              f"({exc or type(exc).__name__})") from None
     chunks = []
     try:
         for _ in range(64):  # bounded: at most 256 kB per tick
@@ -78,6 +89,19 @@ def read_available(port: serial.SerialBase, what: str) -> bytes:
     except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
         # TypeError/AttributeError: pyserial's posix read on a port closed under it (fd gone)
         raise DeviceError(f"{what}: the serial connection was lost ({exc or type(exc).__name__})") from None
+
+
+def hand_over(*ports: serial.SerialBase | None) -> None:
+    """Let the kernel hand received bytes to the ports' line disciplines now (a zero-timeout select waits
+    for its flip-buffer worker). For lock-step emulation on virtual time, never on a tick."""
+    fds = []
+    for port in ports:
+        with contextlib.suppress(AttributeError, TypeError, ValueError, serial.SerialException):
+            if port is not None and port.is_open:
+                fds.append(port.fileno())
+    if fds:
+        with contextlib.suppress(OSError, ValueError):
+            select.select(fds, [], [], 0)
 
 
 def write_all(port: serial.SerialBase, data: bytes, what: str, timeout_s: float = 0.02) -> None:

@@ -21,6 +21,7 @@ from fesdash.devices.emulators.station import STIMULATOR_KINDS, EmulatedDevices
 from fesdash.devices.factory import make_opener
 from fesdash.devices.participants import load_participant
 from fesdash.devices.sciencemode2.commands import Command
+from fesdash.devices.serial_port import hand_over
 
 PERIOD_S = 0.01
 
@@ -44,6 +45,7 @@ def _run_kind(kind: str, ticks: int) -> dict:
         for k in range(1, ticks + 1):
             clock.advance(k * PERIOD_S - clock.now())
             emulated.service()
+            hand_over(stim._port, sensor._port)  # lock-step: the emulators' bytes are there at the tick
             t0 = time.perf_counter()
             c0 = time.thread_time()
             sample = sensor.read_latest()
