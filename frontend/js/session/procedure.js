@@ -5,6 +5,7 @@
 import { api } from "../api.js";
 import { LivePlot } from "../live.js";
 import { fmt, h, message, withButton } from "../dom.js";
+import { onStatus } from "../station.js";
 
 const KIND_TITLE = {
   max_voltage_test: "Max-voltage test",
@@ -34,6 +35,23 @@ export function createProcedurePanel(sessionId) {
   let plot = null;
   let active = null; // {trial_id, kind, duration_s}
   let lastSample = null;
+  let lastSampleAt = 0;
+  let station = {};
+
+  // The reading follows the stream; when the stream is quiet (nothing ticking, or the browser behind)
+  // the stimulation shown is the station's own, never a stale sample's.
+  function showReading() {
+    const quiet = performance.now() - lastSampleAt > 1000;
+    const stim = quiet && typeof station.intensity === "number" ? station.intensity
+      : lastSample ? lastSample.stimulation : null;
+    const force = lastSample ? `force ${fmt(lastSample.force_n)} N${quiet ? " (last sample)" : ""} · ` : "";
+    reading.textContent = stim === null ? "" : `${force}stimulation ${fmt(stim, 1)}`;
+  }
+  const offStatus = onStatus((st) => {
+    station = st;
+    showReading();
+  });
+  const readingTimer = setInterval(showReading, 500);
 
   stopParticipant.addEventListener("click", () => withButton(stopParticipant, msg, async () => {
     // In the max-voltage test the participant's stop is the tolerance mark (DESIGN.md section 3).
@@ -103,7 +121,8 @@ export function createProcedurePanel(sessionId) {
 
   function onSamples(samples) {
     lastSample = samples[samples.length - 1];
-    reading.textContent = `force ${fmt(lastSample.force_n)} N · stimulation ${fmt(lastSample.stimulation, 1)}`;
+    lastSampleAt = performance.now();
+    showReading();
     const inTrial = samples.filter((x) => x.trial_id !== null && x.trial_id !== undefined);
     if (!inTrial.length) return;
     followTrial(inTrial[0].trial_id).push(inTrial);
@@ -134,6 +153,10 @@ export function createProcedurePanel(sessionId) {
     show: () => ensurePlot(), // once the panel is on the page (plotly needs its size)
     active: () => active,
     plot: () => plot,
-    destroy() { plot?.destroy(); },
+    destroy() {
+      offStatus();
+      clearInterval(readingTimer);
+      plot?.destroy();
+    },
   };
 }
