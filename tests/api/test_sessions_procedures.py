@@ -170,3 +170,14 @@ def test_identification_and_tracking_need_their_preconditions(client, session_id
     assert r.status_code == 422 and "amplitude" in r.json()["detail"]
     r = client.post(f"/api/sessions/{session_id}/tracking", json={**body, "duration_s": 0})
     assert r.status_code == 422
+
+
+def test_design_tools_need_the_sessions_model(client, session_id):
+    r = client.post("/api/tune", json={"session_id": session_id, "controller": "pid"})
+    assert r.status_code == 409 and "no identified model" in r.json()["detail"]
+    r = client.post("/api/simulate", json={"session_id": session_id, "controller": "pid",
+                                           "reference": {"kind": "step", "amplitude": 5}})
+    assert r.status_code == 409
+    r = client.post("/api/simulate", json={"session_id": 424242, "controller": "pid",
+                                           "reference": {"kind": "step", "amplitude": 5}})
+    assert r.status_code == 404

@@ -108,6 +108,15 @@ def test_whole_session_over_rest_with_a_bearer_token(station_api):
     # checked there; here: a sane trial, not a diverged one).
     for trial in results.values():
         assert trial["metrics"]["rmse"] < 2.0
+    # The design tools on the session's model give the very parameters the trials ran with.
+    r = c.post("/api/tune", json={"session_id": sid, "controller": "pid"})
+    assert r.status_code == 200 and r.json()["parameters"] == results["pid"]["parameters"]["parameters"]
+    r = c.post("/api/simulate", json={"session_id": sid, "controller": "hybrid-adrc",
+                                      "reference": {"kind": "step", "amplitude": 10}, "duration_s": 7})
+    assert r.status_code == 200
+    preview = r.json()
+    assert preview["controller"]["parameters"] == results["hybrid-adrc"]["parameters"]["parameters"]
+    assert len(preview["force_n"]) == 701 and preview["metrics"]["rmse"] < 2.0
     for name, trial in results.items():
         print(name, trial["metrics"], "tolerated", tolerated, "tau", ident_json["tau"])
     listed = c.get("/api/trials", params={"session_id": sid, "kind": "tracking"}).json()
