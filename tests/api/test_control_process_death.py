@@ -42,9 +42,14 @@ def test_killed_control_process_faults_the_station_and_is_restarted(spawned_api)
     assert trial["sample_count"] >= 50
     runtime = c.get("/api/runtime").json()
     assert runtime["state"] == "fault" and "control process" in runtime["station"]["fault_reason"]
+    from fastapi.testclient import TestClient
+
+    r = TestClient(api.app).post("/api/estop")  # honest: the stop cannot be passed on
+    assert r.status_code == 503 and "emergency switch" in r.json()["detail"]
     r = c.post(f"/api/sessions/{sid}/max-voltage-test", json={})
     assert r.status_code == 409 and "restarted" in r.json()["detail"]
     assert c.get(f"/api/sessions/{sid}").json()["status"] == "closed"
     r = c.post("/api/sessions", json={"participant_id": pid})
     assert r.status_code == 201 and r.json()["active"]
     assert c.get("/api/runtime").json()["state"] == "idle"
+    assert TestClient(api.app).post("/api/estop").status_code == 200  # the new process takes it

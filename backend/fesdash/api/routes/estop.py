@@ -42,7 +42,11 @@ def estop(request: Request, ctx: ContextDep,
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
                             "the station's control process is not running: nothing is being stimulated "
                             "by fesdash; use the stimulator's own emergency switch")
-    station.estop(source)  # never blocks, never needs the database
+    answer = station.estop(source)  # never blocks, never needs the database
+    if isinstance(answer, dict) and answer.get("accepted") is False:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
+                            f"{answer.get('reason') or 'the control process is not running'} Nothing is "
+                            "stimulated by fesdash without it; use the stimulator's own emergency switch.")
     key, now = (source, client_ip(request)), time.monotonic()
     with _audit_lock:
         due = now - _last_audit.get(key, -AUDIT_INTERVAL_S) >= AUDIT_INTERVAL_S
