@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 
@@ -18,9 +19,24 @@ def test_help_lists_only_commands_that_have_a_handler():
     commands = _listed_commands()
     assert "serve" in commands
     assert all(name in parser.format_help() for name in commands)
-    sub = next(a for a in parser._actions if a.dest == "command")
-    for name in commands:
-        assert callable(sub.choices[name].get_default("func")), name
+    for path, leaf in _leaf_parsers(parser):
+        assert callable(leaf.get_default("func")), " ".join(path)
+
+
+def _leaf_parsers(parser, path=()):
+    """Every runnable command, nested ones (``bench NAME``) included."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield path, parser
+        return
+    for name, child in subs[0].choices.items():
+        yield from _leaf_parsers(child, (*path, name))
+
+
+def test_every_benchmark_of_the_design_is_runnable():
+    leaves = {" ".join(p) for p, _ in _leaf_parsers(build_parser())}
+    for name in ("loop", "sim", "identification", "paper", "api"):
+        assert f"bench {name}" in leaves
 
 
 @pytest.mark.parametrize("command", _listed_commands())
