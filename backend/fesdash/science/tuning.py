@@ -156,7 +156,9 @@ def _space(name: str, model: HammersteinModel, period_s: float, base: dict[str, 
             return {**fixed, "kp": lad.a1 * base, "ki": lad.a0 * base * math.exp(x[1]),
                     "kd": base * math.exp(x[2])}
 
-        return np.array([math.log(lam0), 0.0, 0.0]), [0.7, 0.7, 0.7], build
+        # a wide grid: lam x 1/4 .. 4, Ki x 0.37 .. 2.7, Kd x 0.3 .. 3.3 (on the paper participant the best
+        # PID sits near lam/4, 2 Ki and Kd/3: a narrow grid left the baseline weaker than it can be)
+        return np.array([math.log(lam0), 0.0, 0.0]), [1.4, 1.0, 1.2], build
     if name == "hybrid-adrc":
         def build(x):
             return {**fixed, "wc": math.exp(x[0]), "wo": min(math.exp(x[1]), wo_cap),
