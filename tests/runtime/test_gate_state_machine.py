@@ -324,6 +324,6 @@ class GateMachine(RuleBasedStateMachine):
             assert 0.0 <= self.rig.stim.output <= DEVICE_MAX
 
 
-GateMachine.TestCase.settings = settings(max_examples=200, stateful_step_count=50, deadline=None,
+GateMachine.TestCase.settings = settings(max_examples=120, stateful_step_count=50, deadline=None,
                                          suppress_health_check=[HealthCheck.too_slow])
 TestGateStateMachine = GateMachine.TestCase

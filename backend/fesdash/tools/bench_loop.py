@@ -92,21 +92,27 @@ def run(args: argparse.Namespace) -> dict:
         if not args.no_load:
             loader.start()
         latencies: list[float] = []
+
+        def estop_once() -> None:
+            mark = len(client.events)
+            client.estop("bench")
+            e = client.wait_for_event("estop_latency", since=mark, timeout_s=5.0)
+            if e is not None and e.get("latency_s") is not None:
+                latencies.append(float(e["latency_s"]))
+            client.release_estop("bench")
+
         t_end = time.perf_counter() + seconds
         next_estop = time.perf_counter() + args.estop_every
         while time.perf_counter() < t_end:
             time.sleep(0.05)
             if time.perf_counter() >= next_estop and time.perf_counter() < t_end - 1.0:
-                mark = len(client.events)
-                client.estop("bench")
-                e = client.wait_for_event("estop_latency", since=mark, timeout_s=5.0)
-                if e is not None and e.get("latency_s") is not None:
-                    latencies.append(float(e["latency_s"]))
-                client.release_estop("bench")
+                estop_once()
                 n += 1
                 _start_stimulating(client, n, seconds)
                 next_estop = time.perf_counter() + args.estop_every
         status = client.refresh_status()
+        if not latencies:  # a short run still measures one e-stop (after the lateness figures)
+            estop_once()
     finally:
         stop.set()
         if loader.is_alive():
