@@ -45,7 +45,10 @@ export function createProcedurePanel(sessionId) {
     const stim = quiet && typeof station.intensity === "number" ? station.intensity
       : lastSample ? lastSample.stimulation : null;
     const force = lastSample ? `force ${fmt(lastSample.force_n)} N${quiet ? " (last sample)" : ""} · ` : "";
-    reading.textContent = stim === null ? "" : `${force}stimulation ${fmt(stim, 1)}`;
+    // A latched e-stop or fault means zero from the next tick on (the gate): no older sample may say more.
+    const latched = station.state === "estop" ? "E-STOP" : station.state === "fault" ? "fault" : null;
+    reading.textContent = latched ? `${force}stimulation off (${latched})`
+      : stim === null ? "" : `${force}stimulation ${fmt(stim, 1)}`;
   }
   const offStatus = onStatus((st) => {
     station = st;
