@@ -36,6 +36,7 @@ def population_result():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)     # the module fixture's 20 whole sessions count toward this test's time
 def test_population_of_20_runs_whole_and_hybrid_adrc_beats_the_same_tuned_pid(population_result):
     pop = population_result["population"]
     assert pop["n"] == 20 and pop["errors"] == {}
