@@ -32,7 +32,9 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 E2E_SPEED = float(os.environ.get("FESDASH_E2E_SPEED", "0"))
 ADMIN = ("admin", "correct-horse-battery")
 CLINICIAN = ("clinician", "staple-sensible-cow")
-SCREENSHOTS = REPO_ROOT / "docs" / "screenshots"
+# The tests take a screenshot of every screen. They refresh the committed ones of docs/user-guide.md only
+# when asked (FESDASH_SCREENSHOTS_DIR=docs/screenshots make test), so a test run leaves the tree clean.
+SCREENSHOTS = Path(os.environ.get("FESDASH_SCREENSHOTS_DIR", REPO_ROOT / "test-results" / "screenshots"))
 VIEWPORT = {"width": 1280, "height": 800}
 TABLET = {"width": 1024, "height": 768}
 
@@ -147,7 +149,7 @@ def page(browser, server: Server) -> Iterator[object]:
 
 
 def shot(page, name: str) -> None:
-    """A screenshot for docs/user-guide.md (docs/screenshots/NAME.png)."""
+    """A screenshot for docs/user-guide.md (NAME.png in SCREENSHOTS)."""
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOTS / f"{name}.png"))
 
