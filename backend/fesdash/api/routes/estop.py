@@ -6,7 +6,7 @@ from __future__ import annotations
 import threading
 import time
 
-from fastapi import APIRouter, Body, HTTPException, Request, status
+from fastapi import APIRouter, BackgroundTasks, Body, HTTPException, Request, status
 from pydantic import BaseModel, Field
 
 from fesdash.api.auth.core import client_ip
@@ -33,9 +33,14 @@ class EstopOut(BaseModel):
 
 
 @router.post("/estop", response_model=EstopOut, responses={503: {"description": "no control process"}})
-def estop(request: Request, ctx: ContextDep,
-          body: EstopIn | None = Body(default=None)) -> EstopOut:  # noqa: B008
-    """Emergency stop: zero on the next tick, latched until a clinician releases it."""
+async def estop(request: Request, ctx: ContextDep, background: BackgroundTasks,
+                body: EstopIn | None = Body(default=None)) -> EstopOut:  # noqa: B008
+    """Emergency stop: zero on the next tick, latched until a clinician releases it.
+
+    ``async`` on purpose: it runs on the event loop itself, so a worker pool kept busy by other requests
+    (controller designs, exports) cannot make it wait; ``station.estop`` never blocks. The audit record is
+    written after the answer, off the event loop, and a busy database cannot delay or fail the stop.
+    """
     source = (body or EstopIn()).source or "api"
     station = ctx.station
     if station is None:
@@ -53,13 +58,17 @@ def estop(request: Request, ctx: ContextDep,
         if due:
             _last_audit[key] = now
     if due:
-        try:
-            with ctx.session_factory() as db:
-                audit.record(db, "estop_requested", details={"source": source}, ip=client_ip(request))
-                db.commit()
-        except Exception:  # the stop has been sent; a busy database must not turn it into an error
-            pass
+        background.add_task(_audit_estop, ctx, source, client_ip(request))
     return EstopOut(state="estop", detail="emergency stop latched; a clinician must release it")
+
+
+def _audit_estop(ctx, source: str, ip: str | None) -> None:
+    try:
+        with ctx.session_factory() as db:
+            audit.record(db, "estop_requested", details={"source": source}, ip=ip)
+            db.commit()
+    except Exception:  # the stop has been sent; a busy database must not turn it into an error
+        pass
 
 
 @router.post("/estop/release", responses={409: {"description": "the cause of a fault is still present"}})
