@@ -89,3 +89,14 @@ class ParticipantButton(Protocol):
     once the intensity passes its tolerated maximum, as a person would)."""
 
     def stop_requested(self) -> bool: ...
+
+
+@dataclass
+class DeviceSet:
+    """What a device opener gives the station: the stimulator, the sensor, the participant's stop button
+    where there is one, and whether the devices are virtual (shown as SIMULATED) or real."""
+
+    stimulator: Stimulator
+    sensor: ForceSensor
+    button: ParticipantButton | None
+    is_virtual: bool

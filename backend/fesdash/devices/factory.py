@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 from fesdash.config import FORCE_SENSOR_KINDS, STIMULATOR_KINDS, Settings, parse_device_spec
-from fesdash.devices.base import DeviceError, ForceSensor, ParticipantButton, Stimulator
+from fesdash.devices.base import DeviceError, DeviceSet, Stimulator
 from fesdash.devices.clock import Clock
 from fesdash.devices.line_protocol.sensor import LineForceSensor
 from fesdash.devices.line_protocol.stimulator import LineStimulator
@@ -29,14 +28,6 @@ from fesdash.devices.sciencemode2.driver import RehaStim2Stimulator
 from fesdash.devices.sciencemode2.settings import StimulationSettings
 from fesdash.devices.virtual import VirtualParticipant
 from fesdash.science.participant import ParticipantSpec
-
-
-@dataclass
-class DeviceSet:
-    stimulator: Stimulator
-    sensor: ForceSensor
-    button: ParticipantButton | None
-    is_virtual: bool
 
 
 def split_options(port: str, setting: str) -> tuple[str, dict[str, str]]:

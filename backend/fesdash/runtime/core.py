@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from fesdash.devices.base import DeviceSet
 from fesdash.devices.clock import ManualClock
 from fesdash.runtime import events as ev
 from fesdash.runtime.bus import SampleBus
@@ -26,7 +27,7 @@ from fesdash.runtime.events import StationRefused
 from fesdash.runtime.gate import SafetyGate
 from fesdash.runtime.loop import LatenessStats
 from fesdash.runtime.procedures.base import Procedure, Step
-from fesdash.runtime.session import UNCHANGED, DeviceOpener, DeviceSet, Session
+from fesdash.runtime.session import UNCHANGED, DeviceOpener, Session
 
 __all__ = ["UNCHANGED", "DeviceOpener", "DeviceSet", "Session", "Station"]
 

@@ -3,24 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
-from fesdash.devices.base import ForceSensor, ParticipantButton, Stimulator
 from fesdash.devices.clock import ManualClock
 from fesdash.runtime.gate import SafetyGate
 from fesdash.runtime.monitor import InputMonitor
-
-
-@dataclass
-class DeviceSet:
-    """What a device opener returns (the same fields as ``devices.factory.DeviceSet``)."""
-
-    stimulator: Stimulator
-    sensor: ForceSensor
-    button: ParticipantButton | None
-    is_virtual: bool
-
 
 #: ``opener(device, participant, clock, period_s) -> DeviceSet``; ``device`` is "virtual" or "serial".
 DeviceOpener = Callable[[str, Any, ManualClock, float], Any]
