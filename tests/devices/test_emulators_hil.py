@@ -22,23 +22,12 @@ from fesdash.devices.participants import load_participant, load_participant_json
 from fesdash.devices.serial_port import hand_over
 from fesdash.runtime.bus import SampleBus
 from fesdash.runtime.core import Station
+from tests.runtime.doubles import ListSink
 
 pytestmark = pytest.mark.hardware
 
 PERIOD_S = 0.01
 SEED = 7
-
-
-class ListSink:
-    def __init__(self) -> None:
-        self.samples: list[dict] = []
-        self.events: list[dict] = []
-
-    def on_samples(self, batch: list[dict]) -> None:
-        self.samples.extend(batch)
-
-    def on_event(self, event: dict) -> None:
-        self.events.append(event)
 
 
 class Session:
