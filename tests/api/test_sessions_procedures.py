@@ -181,3 +181,22 @@ def test_design_tools_need_the_sessions_model(client, session_id):
     r = client.post("/api/simulate", json={"session_id": 424242, "controller": "pid",
                                            "reference": {"kind": "step", "amplitude": 5}})
     assert r.status_code == 404
+
+
+def test_the_design_tools_go_through_the_open_sessions_slew_limit(client, session_id):
+    """The tuning preview shows what will reach the participant: the gate's slew limit on rises (the
+    full range in 0.25 s on the virtual 0-100 % stimulator: 4 % per 10 ms tick), not the raw command."""
+    import numpy as np
+
+    slew = client.get("/api/runtime").json()["station"]["limits"]["slew_per_s"]
+    assert slew == pytest.approx(400.0)
+    model = client.get(f"/api/sessions/{session_id}").json()["virtual_participant"]
+    body = {"model": {k: model[k] for k in ("irc", "lad", "tau")},
+            "controller": {"name": "hybrid-adrc-paper", "parameters": {}},
+            "reference": {"kind": "step", "amplitude": 10}, "duration_s": 3}
+    out = client.post("/api/simulate", json=body).json()
+    stim = np.array(out["stimulation"])
+    rises = np.diff(stim)
+    assert rises.max() <= slew * out["period_s"] + 1e-9
+    assert np.any(np.isclose(rises, 4.0))              # the limit was reached, so it was in force
+    assert (np.array(out["command"])[1:] - stim[:-1]).max() > 4.0   # and the controller asked for more

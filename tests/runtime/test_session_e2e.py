@@ -61,12 +61,11 @@ def test_the_paper_protocol_end_to_end(session):
     assert step["kind"] == sine["kind"] == "procedure_finished"
     ms, mn = step["result"]["metrics"], sine["result"]["metrics"]
     assert ms["window_s"] == [2.0, 7.0] and mn["window_s"] == [2.0, 16.0]
-    # The science issue's figure for this step is mean <= 0.15 N, max <= 0.8 N (tests/science, offline,
-    # no gate). Through the gate's default slew limit (full range in 0.25 s), which clips the rises of the
-    # controller's tick-to-tick jitter but not its falls, the mean comes out higher: the station's figure
-    # is asserted here, and test_the_science_figure_with_a_faster_slew_limit shows the cause.
-    assert ms["mean"] <= 0.25 and ms["max"] <= 0.8, ms
-    assert mn["mean"] <= 0.5, mn
+    # The science issue's figures (mean <= 0.15 N, max <= 0.8 N on the step), through the gate's default
+    # slew limit (full range in 0.25 s), which clips the rises of the controller's tick-to-tick jitter but
+    # not its falls: the preset is tuned for that limit (science.tuning, ``slew_per_s``).
+    assert ms["mean"] <= 0.15 and ms["max"] <= 0.8, ms
+    assert mn["mean"] <= 0.3, mn
 
     client.wait_for_event("procedure_finished", "sine")
     records = [s for s in sink.samples if s["trial_id"] == "step"]
@@ -90,19 +89,3 @@ def test_a_reference_above_the_identified_f_max_is_refused(session):
     with pytest.raises(StationRefused, match="more than this participant can give") as info:
         client.start_tracking("x", "pid", None, {"kind": "step", "amplitude": 26}, 7.0, model)
     assert info.value.code == 422
-
-
-def test_the_science_figure_with_a_faster_slew_limit():
-    """The same step trial on the true model with the slew limit at the full range in 0.1 s: the science
-    issue's figure (mean <= 0.15 N, max <= 0.8 N) is met, so the difference above is the gate's limit."""
-    client = StationClient(ControlConfig(speed=0.0, slew_per_s=1000.0), [], in_thread=True).start()
-    try:
-        client.open_session(1, "virtual", "paper")
-        run(client, lambda: client.start_max_voltage_test(1), 1)
-        model = load_participant("paper").model.to_json()
-        end = run(client, lambda: client.start_tracking("s", "hybrid-adrc", None,
-                                                         {"kind": "step", "amplitude": 10}, 7.0, model), "s")
-        m = end["result"]["metrics"]
-        assert m["mean"] <= 0.15 and m["max"] <= 0.8, m
-    finally:
-        client.shutdown()

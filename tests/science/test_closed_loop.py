@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fesdash.runtime.gate import SafetyGate
 from fesdash.science.closed_loop import simulate_trial
 from fesdash.science.controllers import make_controller
 from fesdash.science.references import SineReference, StepReference
+from tests.runtime.doubles import RecordingStimulator
 from tests.science._control_helpers import linear_spec, paper_spec
 
 H = 0.01
@@ -45,6 +47,44 @@ def test_trial_record_shape_gate_and_determinism():
     assert not np.array_equal(a.force_n, c.force_n)
     assert np.all(np.isfinite(a.z1)) and a.force_n[0] == 0.0
     assert a.metrics.to_json()["window_s"] == [2.0, 7.0]
+
+
+class _Scripted:
+    """A controller that plays a fixed list of commands, one per tick, and records what it was told was
+    applied on the tick before."""
+
+    observer_state = (float("nan"),) * 3
+
+    def __init__(self, commands):
+        self.commands, self.told = list(commands), []
+
+    def reset(self, reference, model, ceiling):
+        self.k = 0
+
+    def step(self, t, measured, applied_last):
+        self.told.append(applied_last)
+        self.k += 1
+        return self.commands[self.k - 1]
+
+
+def test_the_slew_limit_clips_rises_like_the_stations_gate_and_never_falls():
+    commands = [0.0, 80.0, 80.0, 80.0, 80.0, 10.0, 50.0, 120.0, 120.0, -5.0, 30.0, 33.0, 0.0, 55.0, 55.0,
+                55.0, 55.0, 55.0, 55.0, 55.0, 55.0]
+    ceiling, slew = 60.0, 400.0                       # 4 per tick at 100 Hz
+    ctl = _Scripted(commands)
+    run = simulate_trial(ctl, StepReference(1.0), paper_spec(), (len(commands) - 1) * H, H, seed=0,
+                         ceiling=ceiling, slew_per_s=slew)
+    # the reference: the station's own gate, fed the same commands on a 0-100 device
+    gate = SafetyGate(RecordingStimulator(100.0), H, lambda *a, **k: None, slew_per_s=slew)
+    gate.tolerated_max = ceiling
+    expected = [gate.apply(c, k * H).written for k, c in enumerate(commands)]
+    np.testing.assert_allclose(run.stimulation, expected, atol=1e-12)
+    assert run.stimulation[1:5].tolist() == pytest.approx([4.0, 8.0, 12.0, 16.0])   # rises: 4 per tick
+    assert run.stimulation[5] == 10.0                                              # a fall: at once
+    assert ctl.told[1:] == pytest.approx(run.stimulation[:-1].tolist())   # the controller hears the truth
+    unlimited = simulate_trial(_Scripted(commands), StepReference(1.0), paper_spec(), (len(commands) - 1) * H,
+                               H, seed=0, ceiling=ceiling)
+    assert unlimited.stimulation[1] == 60.0 and unlimited.stimulation[7] == 60.0
 
 
 def test_hybrid_adrc_tracks_the_paper_participant_under_the_papers_disturbance():

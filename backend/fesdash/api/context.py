@@ -136,19 +136,29 @@ class AppContext:
     # -- controller designs, cached per (model, controller, ceiling) ---------------------------------------
     def design(self, model_id: int, model: dict, controller: str, tolerated_max: float | None) -> Future:
         """The station's design of ``controller`` for a stored model, computed once in the worker pool (the
-        robust tuner takes seconds) and shared by the tuning preview and the tracking trials."""
+        robust tuner takes seconds) and shared by the tuning preview and the tracking trials. It is
+        designed for the open session's safety gate (its slew limit on rises), which clips what the
+        controller asks for before it reaches the participant."""
         from fesdash.api.workers import tune_parameters
 
-        key = (model_id, controller, tolerated_max)
+        slew = self.gate_slew_per_s()
+        key = (model_id, controller, tolerated_max, slew)
         with self._pool_lock:
             future = self._designs.get(key)
             if future is not None and not (future.done() and future.exception() is not None):
                 return future
         future = self.pool.submit(tune_parameters, controller, model, self.settings.control_period_s,
-                                  tolerated_max)
+                                  tolerated_max, slew)
         with self._pool_lock:
             self._designs[key] = future
         return future
+
+    def gate_slew_per_s(self) -> float | None:
+        """The open session's slew limit (stimulation units per second), None without a session."""
+        if self.station is None:
+            return None
+        slew = (self.station.status().get("limits") or {}).get("slew_per_s")
+        return float(slew) if slew is not None else None
 
     # -- worker pool for fits and tuning ----------------------------------------------------------------
     @property

@@ -32,23 +32,26 @@ def fit_identification(mode: str, u: list[float] | np.ndarray, force_n: list[flo
     return {"model": result.model.to_json(), "identification": result.to_json()}
 
 
-def tune_parameters(controller: str, model: dict, period_s: float,
-                    tolerated_max: float | None = None) -> dict[str, Any]:
-    """The station's design procedure for ``controller`` on ``model`` (B's robust tuner; the published
-    values for ``hybrid-adrc-paper``), within the session's tolerated maximum when there is one."""
+def tune_parameters(controller: str, model: dict, period_s: float, tolerated_max: float | None = None,
+                    slew_per_s: float | None = None) -> dict[str, Any]:
+    """The station's design procedure for ``controller`` on ``model`` (the robust tuner; the published
+    values for ``hybrid-adrc-paper``), within the session's tolerated maximum when there is one and
+    through the safety gate's slew limit on rises (``slew_per_s``) when a session is open."""
     from fesdash.science.controllers import make_controller
     from fesdash.science.model import HammersteinModel
     from fesdash.science.tuning import design_parameters
 
     params = design_parameters(controller, HammersteinModel.from_json(model), period_s,
-                               tolerated_max=tolerated_max)
+                               tolerated_max=tolerated_max, slew_per_s=slew_per_s)
     return dict(make_controller(controller, period_s, params).parameters)
 
 
 def simulate(model: dict, controller: str, parameters: dict | None, reference: dict, duration_s: float,
-             period_s: float, seed: int, designed: dict | None = None) -> dict[str, Any]:
+             period_s: float, seed: int, designed: dict | None = None,
+             slew_per_s: float | None = None) -> dict[str, Any]:
     """The tuning preview: the identified model run as a noiseless virtual participant under the chosen
-    controller (``designed`` parameters, or designed here) and reference (B's ``simulate_trial``)."""
+    controller (``designed`` parameters, or designed here) and reference (``simulate_trial``), through
+    the station's slew limit on rises when a session is open (``slew_per_s``)."""
     from fesdash.science.closed_loop import simulate_trial
     from fesdash.science.controllers import make_controller
     from fesdash.science.model import HammersteinModel
@@ -57,10 +60,11 @@ def simulate(model: dict, controller: str, parameters: dict | None, reference: d
 
     hm = HammersteinModel.from_json(model)
     ref = reference_from_json(reference)
-    base = designed if designed is not None else tune_parameters(controller, model, period_s)
+    base = designed if designed is not None else tune_parameters(controller, model, period_s,
+                                                                  slew_per_s=slew_per_s)
     ctl = make_controller(controller, period_s, {**base, **(parameters or {})})
     spec = ParticipantSpec.from_json({**model, "tolerated_max": hm.irc.t_max})
-    run = simulate_trial(ctl, ref, spec, duration_s, period_s, seed)
+    run = simulate_trial(ctl, ref, spec, duration_s, period_s, seed, slew_per_s=slew_per_s)
     return {"controller": {"name": controller, "parameters": dict(ctl.parameters)},
             "reference": ref.to_json(),
             "duration_s": duration_s, "period_s": period_s, "metrics": run.metrics.to_json(),

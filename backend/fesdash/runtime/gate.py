@@ -39,9 +39,11 @@ from fesdash.runtime import events as ev
 MAX_CURRENT_DENSITY_MA_PER_CM2 = 2.0
 #: Default slew limit: the device's whole range in this many seconds at the fastest (400 %/s on a 0-100 %
 #: device, 4 % per tick at 100 Hz): no jump from rest to a high intensity. It has a cost for closed-loop
-#: control: the limit clips only rises, so it biases a controller's tick-to-tick jitter down (the hybrid
-#: ADRC's mean error on the paper's 10 N step: 0.10 N at the full range in 0.1 s, 0.17 N at 0.25 s, 0.25 N
-#: at 0.5 s). Safety first: the default stays at 0.25 s; ``slew_per_s`` sets another.
+#: control: the limit clips only rises, so it biases a controller's tick-to-tick jitter down. The design
+#: therefore knows it (``science.tuning``'s ``slew_per_s``, the open session's value): the hybrid ADRC
+#: tuned for 0.25 s has a median mean error of 0.11 N on the paper's 10 N step through it, against
+#: 0.17 N for the design tuned without a limit. Safety first: the default stays at 0.25 s; ``slew_per_s``
+#: sets another.
 DEFAULT_FULL_RANGE_RISE_S = 0.25
 DEFAULT_RAMP_DOWN_S = 1.0
 #: Default maximum stimulation time of one session (time with a non-zero output), seconds.

@@ -87,17 +87,22 @@ class TrialRun:
 
 def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec, duration_s: float,
                    period_s: float, seed: int | None = None, ceiling: float | None = None, *,
-                   model: Any = None, window_s: tuple[float, float] | None = None) -> TrialRun:
+                   model: Any = None, window_s: tuple[float, float] | None = None,
+                   slew_per_s: float | None = None) -> TrialRun:
     """Run ``controller`` on ``participant`` for ``duration_s`` at ``period_s``.
 
     ``model`` is the model the controller is reset with (its design model: the identified one in a
     session; the participant's true model when None). ``ceiling`` defaults to the participant's tolerated
     maximum (what the max-voltage test would find). ``window_s`` defaults to ``steady_state_window``.
+    ``slew_per_s`` limits increases of the stimulation per second as the station's safety gate does
+    (``runtime.gate``: rises only, never falls); None leaves them unlimited.
     """
     if not (isinstance(duration_s, int | float) and math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s: must be a finite number > 0, got {duration_s!r}")
     if not (isinstance(period_s, int | float) and period_s > 0):
         raise ValueError(f"period_s: must be > 0, got {period_s!r}")
+    if slew_per_s is not None and not (math.isfinite(slew_per_s) and slew_per_s > 0):
+        raise ValueError(f"slew_per_s: must be a finite number > 0 or None, got {slew_per_s!r}")
     if ceiling is None:
         ceiling = participant.tolerated_max
     h = float(period_s)
@@ -114,6 +119,7 @@ def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec
     has_observer = not math.isnan(controller.observer_state[0])
     eso = getattr(controller, "eso", None)          # the ADRC family's observer, read without a call
     cap = float(ceiling)
+    rise = math.inf if slew_per_s is None else float(slew_per_s) * h   # the largest increase per tick
     y = 0.0
     y_true = 0.0
     g = 1.0
@@ -122,7 +128,9 @@ def simulate_trial(controller: Any, reference: Any, participant: ParticipantSpec
     for k in range(n):
         t = t_s[k]
         u = ctrl_step(t, y, applied)
-        applied = 0.0 if not u > 0.0 else (u if u < cap else cap)   # the gate (NaN -> 0)
+        # the gate: NaN -> 0, [0, ceiling], then the slew limit on rises (the order of runtime.gate)
+        target = 0.0 if not u > 0.0 else (u if u < cap else cap)
+        applied = target if target <= applied + rise else applied + rise
         ref[k] = ref_value(t)
         force[k] = y
         true_force[k] = y_true

@@ -93,8 +93,9 @@ class Objective:
     def __init__(self, name: str, model: HammersteinModel, period_s: float, *, tolerated_max: float,
                  input_noise_std: float, sensor_noise_std: float,
                  perturbations: tuple[Perturbation, ...] = PERTURBATIONS,
-                 references: tuple = TUNING_REFERENCES) -> None:
+                 references: tuple = TUNING_REFERENCES, slew_per_s: float | None = None) -> None:
         self.name, self.model, self.period_s = name, model, period_s
+        self.slew_per_s = slew_per_s
         self.references = tuple(_within(r, d, model.f_max_n) for r, d in references)
         if model.f_max_n <= 0:
             raise ValueError(f"model: f_max {model.f_max_n:.3g} N: nothing to track")
@@ -108,7 +109,8 @@ class Objective:
         for spec in cases or self.cases:
             for ref, duration in self.references:
                 controller = make_controller(self.name, self.period_s, parameters)
-                run = simulate_trial(controller, ref, spec, duration, self.period_s, model=self.model)
+                run = simulate_trial(controller, ref, spec, duration, self.period_s, model=self.model,
+                                     slew_per_s=self.slew_per_s)
                 if not run.stable:
                     out.append(UNSTABLE_COST)
                     continue
@@ -180,13 +182,15 @@ def _space(name: str, model: HammersteinModel, period_s: float, base: dict[str, 
 def tune(name: str, model: HammersteinModel, period_s: float, *, tolerated_max: float | None = None,
          input_noise_std: float | None = None, sensor_noise_std: float = 0.05, budget: int = 90,
          perturbations: tuple[Perturbation, ...] = PERTURBATIONS,
-         base: dict[str, Any] | None = None) -> TuningResult:
+         base: dict[str, Any] | None = None, slew_per_s: float | None = None) -> TuningResult:
     """Robust parameters for ``name`` on ``model`` (see the module docstring).
 
     ``tolerated_max`` is the ceiling (default: the IRC's ``t_max``); ``input_noise_std`` defaults to the
     paper's disturbance read harshly, 0.15 x ``tolerated_max`` (MATH.md section 4). ``budget`` is the number
     of candidate evaluations (the same for every controller). ``base``: fixed parameters over the
-    preset's (the searched ones are always set by the search).
+    preset's (the searched ones are always set by the search). ``slew_per_s``: the station's slew limit
+    on rises (the safety gate's), so that the design is judged on the stimulation that will reach the
+    participant (None: unlimited, as in the paper's own simulations).
     """
     if tolerated_max is None:
         tolerated_max = float(model.irc.t_max)
@@ -194,7 +198,7 @@ def tune(name: str, model: HammersteinModel, period_s: float, *, tolerated_max: 
         input_noise_std = 0.15 * tolerated_max
     objective = Objective(name, model, period_s, tolerated_max=tolerated_max,
                           input_noise_std=input_noise_std, sensor_noise_std=sensor_noise_std,
-                          perturbations=perturbations)
+                          perturbations=perturbations, slew_per_s=slew_per_s)
     x0, steps, build = _space(name, model, period_s, base)
     k = len(steps)
     grid = np.stack(np.meshgrid(*[[-s, 0.0, s] for s in steps], indexing="ij"), -1).reshape(-1, k)
@@ -232,13 +236,14 @@ def _rounded(params: dict[str, Any]) -> dict[str, Any]:
 
 def design_parameters(name: str, model: HammersteinModel, period_s: float, *,
                       tolerated_max: float | None = None, input_noise_std: float | None = None,
-                      sensor_noise_std: float = 0.05, base: dict[str, Any] | None = None) -> dict[str, Any]:
+                      sensor_noise_std: float = 0.05, base: dict[str, Any] | None = None,
+                      slew_per_s: float | None = None) -> dict[str, Any]:
     """The station's design procedure: the robust tuner for the tunable controllers, the paper's
-    published values (nothing to choose) for ``hybrid-adrc-paper``."""
+    published values (nothing to choose) for ``hybrid-adrc-paper``. ``slew_per_s``: the station's gate."""
     if name == "hybrid-adrc-paper":
         return {**PRESETS[name], **(base or {})}
     return tune(name, model, period_s, tolerated_max=tolerated_max, input_noise_std=input_noise_std,
-                sensor_noise_std=sensor_noise_std, base=base).parameters
+                sensor_noise_std=sensor_noise_std, base=base, slew_per_s=slew_per_s).parameters
 
 
 def tune_paper_order(model: HammersteinModel, period_s: float, *, tolerated_max: float | None = None,

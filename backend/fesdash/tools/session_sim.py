@@ -5,7 +5,9 @@
 2. The identification experiment (A's ``identification_experiment``) played on the participant, and A's
    ``identify()`` on what the sensor measured.
 3. The controllers designed from the *identified* model by the station's procedure
-   (``science.tuning.design_parameters``), never with knowledge of the truth.
+   (``science.tuning.design_parameters``), never with knowledge of the truth, for the station's safety
+   gate: its default slew limit on rises for the virtual stimulator (``STATION_SLEW_PER_S``), which every
+   trial then runs through as it would on the station.
 4. The paper's protocol (``science.references.PAPER_PROTOCOL``) with each controller; a reference above
    the identified ``f_max`` with margin is left out and listed as skipped.
 
@@ -24,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from fesdash.devices.virtual import VirtualStimulator
+from fesdash.runtime.gate import DEFAULT_FULL_RANGE_RISE_S
 from fesdash.science.closed_loop import TrialRun, max_voltage_staircase, simulate_trial
 from fesdash.science.controllers import make_controller
 from fesdash.science.participant import ParticipantSpec, SimulatedParticipant
@@ -35,6 +39,8 @@ PERIOD_S = 0.01
 #: refuses one above f_max "with margin", DESIGN.md section 3).
 F_MAX_MARGIN = 0.9
 SESSION_CONTROLLERS = ("hybrid-adrc", "pid")
+#: The station gate's default slew limit on rises for the virtual stimulator (its range in 0.25 s).
+STATION_SLEW_PER_S = VirtualStimulator.intensity_range[1] / DEFAULT_FULL_RANGE_RISE_S
 
 
 @dataclass
@@ -58,8 +64,10 @@ def identify_on(spec: ParticipantSpec, tolerated_max: float, period_s: float, se
 
 def run_session(spec: ParticipantSpec, seed: int, *, participant_json: dict | None = None,
                 controllers: tuple[str, ...] = SESSION_CONTROLLERS, period_s: float = PERIOD_S,
-                protocol=PAPER_PROTOCOL, parameters: dict[str, dict] | None = None) -> SessionOutcome:
-    """The whole session; ``parameters`` (name -> parameters) skips the design for those controllers."""
+                protocol=PAPER_PROTOCOL, parameters: dict[str, dict] | None = None,
+                slew_per_s: float | None = STATION_SLEW_PER_S) -> SessionOutcome:
+    """The whole session; ``parameters`` (name -> parameters) skips the design for those controllers;
+    ``slew_per_s`` is the gate's limit on rises (None: unlimited, as in the paper's simulations)."""
     spec = spec.replace(seed=seed)
     staircase = max_voltage_staircase(spec, period_s, seed)
     ceiling = staircase.tolerated_max
@@ -67,8 +75,8 @@ def run_session(spec: ParticipantSpec, seed: int, *, participant_json: dict | No
         raise ValueError("max_voltage_test: the participant tolerated no level of the staircase")
     ident = identify_on(spec, ceiling, period_s, seed + 1)
     model = ident.model
-    designed = {name: (parameters or {}).get(name) or design_parameters(name, model, period_s,
-                                                                          tolerated_max=ceiling)
+    designed = {name: (parameters or {}).get(name)
+                or design_parameters(name, model, period_s, tolerated_max=ceiling, slew_per_s=slew_per_s)
                 for name in controllers}
     trials, skipped, runs = [], [], []
     for i, (ref_json, duration) in enumerate(protocol):
@@ -81,7 +89,7 @@ def run_session(spec: ParticipantSpec, seed: int, *, participant_json: dict | No
                 continue
             controller = make_controller(name, period_s, designed[name])
             run = simulate_trial(controller, reference, spec, duration, period_s, seed + 100 + i,
-                                 ceiling=ceiling, model=model)
+                                 ceiling=ceiling, model=model, slew_per_s=slew_per_s)
             runs.append(run)
             trials.append({"controller": name, "parameters": designed[name], "reference": ref_json,
                            "duration_s": duration, "metrics": run.metrics.to_json()})
@@ -98,8 +106,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--participant", required=True, help="preset name or FILE.json")
     p.add_argument("--protocol", default="paper", choices=["paper"], help="the trial protocol (paper)")
     p.add_argument("--seed", type=int, default=None, help="overrides the participant file's seed")
+    add_slew_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object (DESIGN.md section 5)")
     p.set_defaults(func=run)
+
+
+def add_slew_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--slew-per-s", type=float, default=STATION_SLEW_PER_S,
+                   help="the safety gate's limit on rises, stimulation units per second (default: the "
+                        f"station's for the virtual stimulator, {STATION_SLEW_PER_S:g}; 0: unlimited, as in "
+                        "the paper's simulations)")
+
+
+def slew_from_args(args: argparse.Namespace) -> float | None:
+    """``--slew-per-s``: None for 0 (unlimited); a negative or non-finite value is refused."""
+    value = args.slew_per_s
+    if not (value == value and value >= 0 and value != float("inf")):
+        raise ValueError(f"--slew-per-s: must be a finite number >= 0, got {value!r}")
+    return None if value == 0 else float(value)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -108,11 +132,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         raw = load_participant_json(args.participant)
         spec = ParticipantSpec.from_json(raw)
+        slew = slew_from_args(args)
     except ValueError as exc:
         print(f"fesdash session-sim: {exc}", file=sys.stderr)
         return 2
     seed = args.seed if args.seed is not None else (spec.seed if spec.seed is not None else 0)
-    outcome = run_session(spec, seed, participant_json=raw)
+    outcome = run_session(spec, seed, participant_json=raw, slew_per_s=slew)
     if args.json:
         print(json.dumps(outcome.report, indent=2))
     else:

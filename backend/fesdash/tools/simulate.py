@@ -4,7 +4,8 @@ The controller is designed by the station's procedure (``science.tuning.design_p
 participant's true model (``--design-from truth``, the default) or from the model an identification on
 that participant gives (``--design-from identified``: max-voltage staircase, identification experiment,
 ``identify()``); ``--parameters JSON`` skips the design and uses the controller's preset overridden by them.
-The ceiling is the participant's tolerated maximum (from the staircase with ``identified``).
+The ceiling is the participant's tolerated maximum (from the staircase with ``identified``). The design
+and the trial go through the station gate's slew limit on rises (``--slew-per-s``, as ``session-sim``).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from fesdash.science.references import (
     reference_from_json,
 )
 from fesdash.science.tuning import design_parameters
+from fesdash.tools.session_sim import add_slew_argument, slew_from_args
 
 PERIOD_S = 0.01
 
@@ -71,6 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None, help="overrides the participant file's seed")
     p.add_argument("--design-from", choices=["truth", "identified"], default="truth")
     p.add_argument("--parameters", default=None, help="JSON object of controller parameters (skips design)")
+    add_slew_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="OUT.html", default=None, help="write a plotly figure")
     p.set_defaults(func=run)
@@ -92,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         duration = args.duration if args.duration is not None else protocol_duration_s(reference)
         if not duration > 0:
             raise ValueError(f"duration: must be > 0, got {duration!r}")
+        slew = slew_from_args(args)
     except (ValueError, json.JSONDecodeError) as exc:
         print(f"fesdash simulate: {exc}", file=sys.stderr)
         return 2
@@ -107,10 +111,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         ceiling, model = spec.tolerated_max, spec.model
     parameters = given if given is not None else design_parameters(args.controller, model, PERIOD_S,
-                                                                   tolerated_max=ceiling)
+                                                                   tolerated_max=ceiling, slew_per_s=slew)
     controller = make_controller(args.controller, PERIOD_S, parameters)
     run_ = simulate_trial(controller, reference, spec, duration, PERIOD_S, seed + 100, ceiling=ceiling,
-                          model=model)
+                          model=model, slew_per_s=slew)
     loaded = dict(raw)
     loaded["seed"] = seed
     report = {"participant": loaded,

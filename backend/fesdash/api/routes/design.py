@@ -53,7 +53,8 @@ def _design(ctx, source: _Source, controller: str) -> Future:  # noqa: ANN001
         return ctx.design(source.model_id, source.model, controller, source.tolerated_max)
     from fesdash.api.workers import tune_parameters
 
-    return ctx.pool.submit(tune_parameters, controller, source.model, ctx.settings.control_period_s)
+    return ctx.pool.submit(tune_parameters, controller, source.model, ctx.settings.control_period_s,
+                           None, ctx.gate_slew_per_s())
 
 
 def check_controller(name: str, overrides: dict, period_s: float) -> None:
@@ -89,7 +90,7 @@ async def simulate(body: SimulateIn, user: CurrentUser, ctx: ContextDep, db: Ses
         designed = await asyncio.wrap_future(_design(ctx, source, name))
         future = ctx.pool.submit(run_simulation, source.model, name, overrides, body.reference,
                                  body.duration_s,
-                                 ctx.settings.control_period_s, body.seed, designed)
+                                 ctx.settings.control_period_s, body.seed, designed, ctx.gate_slew_per_s())
         return await asyncio.wrap_future(future)
     except (ValueError, TypeError, KeyError) as exc:
         raise HTTPException(422, f"controller: {exc}") from None
