@@ -168,3 +168,21 @@ def test_a_procedure_that_raises_is_a_fault():
     rig.tick()
     assert rig.station.gate.fault_reason.startswith("The procedure failed: ZeroDivisionError")
     assert rig.sink.events[-1]["kind"] == "procedure_aborted"
+
+
+@pytest.mark.parametrize(("speed", "lateness_s", "faults"), [
+    (1.0, 0.029, False), (1.0, 0.031, True),      # real time: three 10 ms periods
+    (20.0, 0.002, False),                         # 4 wall periods of 0.5 ms: jitter, not a fault
+    (20.0, 0.029, False), (20.0, 0.031, True),    # a stall that would matter at real time still faults
+    (0.5, 0.031, False), (0.5, 0.061, True),      # slow motion: three of its 20 ms wall periods
+])
+def test_the_late_tick_rule_is_the_real_periods_whatever_the_speed(speed, lateness_s, faults):
+    rig = Rig()
+    rig.station = type(rig.station)(0.01, rig.bus, rig.opener, wall_period_s=0.01 / speed, speed=speed)
+    rig.open()
+    rig.cmd("start_max_voltage_test", trial_id=7, start=20.0, step=5.0, step_duration_s=2.0)
+    rig.tick(SETTLE + 30)
+    rec = rig.tick(1, lateness_s=lateness_s)
+    assert (rig.station.state() == "fault") is faults
+    assert (rec["stimulation"] == 0.0) is faults
+    assert bool(rec["flags"] & ev.FLAG_LATE) is (lateness_s > 0.01 / speed)   # late is always flagged

@@ -44,6 +44,12 @@ class Station(StationCommands):
         self.period_s = float(period_s)
         self.speed = float(speed)
         self.wall_period_s = float(wall_period_s or period_s)
+        # A late tick faults when it is late by more than LATE_TICK_PERIODS periods of the *real* period
+        # (never less): off real time the devices are virtual and simulated tick by tick, so a wall-clock
+        # delay changes nothing the virtual participant sees; a stall that would matter at real time
+        # (e.g. 30 ms at 100 Hz) still faults, whatever the speed. (At speed 20 the wall period is 0.5 ms,
+        # and three of those are ordinary scheduling jitter on a shared machine.)
+        self.late_fault_s = LATE_TICK_PERIODS * max(self.period_s, self.wall_period_s)
         self.bus = bus
         self.opener = opener
         self.clock = clock or ManualClock()
@@ -119,7 +125,7 @@ class Station(StationCommands):
         if problem is None:
             problem = self._device_errors(dev)
         persistent = problem  # a late tick is a moment, not a state of the inputs: it refuses no start
-        if problem is None and lateness_s > LATE_TICK_PERIODS * self.wall_period_s:
+        if problem is None and lateness_s > self.late_fault_s:
             problem = (f"The control loop ran {lateness_s * 1000:.1f} ms late (more than "
                        f"{LATE_TICK_PERIODS} periods).")
         latest = monitor.latest
