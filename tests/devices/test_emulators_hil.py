@@ -253,11 +253,14 @@ def test_whole_session_through_the_ptys_within_10_percent_of_the_virtual_device(
 
     ``pid``: every trial's mean and RMSE of |e|, and the protocol's average std, within 10 % of the
     virtual device (measured: -7 % .. +8 %; one trial's std +18 %).
-    ``hybrid-adrc``: NOT within 10 %: its present preset reacts to the extra ~50 ms of the 25 Hz device
-    and its acknowledgement with more clamping, and the serial path's errors come out about 13 % to 45 %
-    larger on the protocol's average (the robust tuner's design for each identified model: +14 % to +16 %;
-    at 50 Hz, +24 % to +37 % with the preset). Held here to 1.6 times the virtual device's, so that a broken
-    path still fails, and reported as not met.
+    ``hybrid-adrc``: NOT within 10 % on every statistic: on the protocol's average its RMSE is +4 % and
+    its std -4 %, but its mean |e| +14 % (per trial -10 % .. +42 %, the most on the 20 N sine, near the
+    ceiling). Part of it is the device's 40 ms update: with the direct virtual device held to it (an
+    experiment, not kept) the 10 N step agrees within 1 %, but the average mean |e| is still +12 %: the
+    rest is the acknowledgement's extra tick and the longer delay each path identifies for itself, which
+    show most near the ceiling. Designing with the hold in the tuner's simulation did not narrow it (0.206
+    against 0.198 N offline). Held here to 1.25 times the virtual device's mean and 1.15 times its std and RMSE, so that
+    a broken path still fails, and reported as not met.
     """
     references = [{"kind": "step", "amplitude": a} for a in (10, 15, 20)] + \
         [{"kind": "sine", "amplitude": a, "period_s": 8} for a in (10, 15, 20)]
@@ -287,5 +290,6 @@ def test_whole_session_through_the_ptys_within_10_percent_of_the_virtual_device(
             assert b[key] == pytest.approx(a[key], rel=0.10), key
     for key, value in _averages(pid_s).items():
         assert value == pytest.approx(_averages(pid_v)[key], rel=0.10), key
+    bounds = {"mean": 1.25, "std": 1.15, "rmse": 1.15}
     for key, value in _averages(adrc_s).items():
-        assert value < 1.6 * _averages(adrc_v)[key], key
+        assert value < bounds[key] * _averages(adrc_v)[key], key
