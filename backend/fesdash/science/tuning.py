@@ -36,8 +36,15 @@ from fesdash.science.model import HammersteinModel
 from fesdash.science.participant import ParticipantSpec
 from fesdash.science.references import SineReference, StepReference
 
-#: What an unstable candidate costs (N): far above any stable one, finite for Nelder-Mead.
+#: What a candidate whose force is not finite costs (N): far above any other, finite for Nelder-Mead.
 UNSTABLE_COST = 100.0
+#: What a run judged unstable (``TrialRun.stable``: lost or growing error) adds to its own error (N). Its
+#: error is bounded (the stimulation is), so a diverging design already costs several N; a flat 100 N
+#: instead let a few verdicts on references the muscle cannot follow (an 8 s sine on a slow LAD needs a
+#: negative activation on its falling side, and its error grows there whatever the controller does)
+#: outweigh everything else, and the search ran to designs that chatter (on the `slow` preset through the
+#: gate's slew limit: wo 29.5, step 10 N mean |e| 2.5 N, where wo 10 gives 0.16 N).
+UNSTABLE_PENALTY_N = 1.0
 #: N of cost per % (of the ceiling) of RMS tick-to-tick stimulation change. Without it the tuner picks
 #: chattering loops: with the paper's harsh input noise behind a 0.1 s delay, a fast observer "compensates"
 #: white noise it sees too late, the stimulation swings between 0 and the ceiling, and the slow LAD filters
@@ -111,13 +118,14 @@ class Objective:
                 controller = make_controller(self.name, self.period_s, parameters)
                 run = simulate_trial(controller, ref, spec, duration, self.period_s, model=self.model,
                                      slew_per_s=self.slew_per_s)
-                if not run.stable:
-                    out.append(UNSTABLE_COST)
-                    continue
                 start, _ = run.window_s
                 inside = run.t_s >= start - 1e-9
                 error = float(np.mean(np.abs(run.reference_n[inside] - run.force_n[inside])))
-                out.append(error + ACTIVITY_WEIGHT_N * run.activity_percent)
+                if not math.isfinite(error):
+                    out.append(UNSTABLE_COST)
+                    continue
+                penalty = 0.0 if run.stable else UNSTABLE_PENALTY_N
+                out.append(error + ACTIVITY_WEIGHT_N * run.activity_percent + penalty)
         return out
 
     def __call__(self, parameters: dict[str, Any]) -> float:

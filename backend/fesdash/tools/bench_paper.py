@@ -83,6 +83,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="fig10,sessions,population",
         help="comma-separated subset of fig10, sessions, population",
     )
+    from fesdash.tools.session_sim import add_slew_argument
+
+    add_slew_argument(parser)      # sessions and population go through the station gate's slew limit
 
 
 # ------------------------------------------------------------------------------------------ population
@@ -128,22 +131,23 @@ def draw_population(n: int, seed: int = 0) -> list[tuple[str, dict[str, Any]]]:
 # ------------------------------------------------------------------------------------------ workers
 
 
-def _session_task(label: str, participant_json: dict, seed: int) -> dict[str, Any]:
+def _session_task(label: str, participant_json: dict, seed: int, slew_per_s: float | None) -> dict[str, Any]:
     """One session; an exception is reported (``error``) rather than ending the benchmark."""
     try:
-        return _session(label, participant_json, seed)
+        return _session(label, participant_json, seed, slew_per_s)
     except Exception as exc:  # noqa: BLE001  reported in the result, with the participant
         return {"label": label, "seed": seed, "error": f"{type(exc).__name__}: {exc}", "trials": [],
                 "skipped": [], "tolerated_max": None, "identified_tau": None, "identified_f_max": None}
 
 
-def _session(label: str, participant_json: dict, seed: int) -> dict[str, Any]:
+def _session(label: str, participant_json: dict, seed: int, slew_per_s: float | None) -> dict[str, Any]:
     from fesdash.science.participant import ParticipantSpec
     from fesdash.tools.session_sim import run_session
 
     t0 = time.perf_counter()
     outcome = run_session(
-        ParticipantSpec.from_json(participant_json), seed, participant_json=participant_json
+        ParticipantSpec.from_json(participant_json), seed, participant_json=participant_json,
+        slew_per_s=slew_per_s,
     )
     trials = []
     for trial, run in zip(outcome.report["trials"], outcome.runs, strict=True):
@@ -348,6 +352,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "paper": PAPER_TABLES,
         "targets": TARGETS,
     }
+    from fesdash.tools.session_sim import STATION_SLEW_PER_S, slew_from_args
+
+    slew = slew_from_args(args) if hasattr(args, "slew_per_s") else STATION_SLEW_PER_S
+    result["slew_per_s"] = slew
     pool = _pool(int(getattr(args, "jobs", 1)))
     try:
         if "fig10" in sections:
@@ -360,13 +368,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             }
         if "sessions" in sections:
             paper = preset_json("paper")
-            tasks = [("paper", paper, s) for s in range(seeds)]
-            tasks += [(name, preset_json(name), 0) for name in preset_names() if name != "paper"]
+            tasks = [("paper", paper, s, slew) for s in range(seeds)]
+            tasks += [(name, preset_json(name), 0, slew) for name in preset_names() if name != "paper"]
             done = _map(pool, _session_task, tasks)
             result["sessions"] = _sessions_summary(done[:seeds], [done[0]] + done[seeds:])
         if "population" in sections and population:
             drawn = draw_population(population)
-            done = _map(pool, _session_task, [(label, d, d["seed"]) for label, d in drawn])
+            done = _map(pool, _session_task, [(label, d, d["seed"], slew) for label, d in drawn])
             result["population"] = _population_summary(done)
     finally:
         if pool is not None:
