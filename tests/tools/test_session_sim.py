@@ -55,3 +55,22 @@ def test_session_sim_cli_designs_from_the_identification_and_meets_the_accuracy_
     assert step["mean"] <= 0.15 and step["max"] <= 0.8
     assert sine["mean"] <= 0.5
     assert by[("hybrid-adrc", "step", 10)]["parameters"] != PRESETS["hybrid-adrc"]   # designed, not preset
+
+
+def test_trials_go_through_the_stations_slew_limit_unless_it_is_turned_off():
+    """session-sim runs every trial through the gate's default slew limit on rises (the virtual
+    stimulator's 0-100 % in 0.25 s: 4 % per 10 ms tick); with the limit off, the controllers' own first
+    rise is far steeper."""
+    import numpy as np
+
+    from fesdash.science.references import PAPER_PROTOCOL
+    from fesdash.tools.session_sim import STATION_SLEW_PER_S
+
+    assert STATION_SLEW_PER_S == 400.0
+    protocol = PAPER_PROTOCOL[:1]
+    gated = run_session(load_participant("paper"), 0, parameters=FIXED, protocol=protocol)
+    free = run_session(load_participant("paper"), 0, parameters=FIXED, protocol=protocol, slew_per_s=None)
+    for run in gated.runs:
+        assert np.diff(run.stimulation).max() <= 4.0 + 1e-9
+    assert max(np.diff(run.stimulation).max() for run in free.runs) > 10.0
+    assert main(["session-sim", "--participant", "paper", "--slew-per-s", "-5"]) == 2

@@ -53,3 +53,7 @@ def test_simulate_bad_input_names_the_field(capsys):
     assert "kq" in capsys.readouterr().err
     assert main(["simulate", "--participant", "nobody", "--controller", "pid", "--reference", "step:10"]) == 2
     assert "participant" in capsys.readouterr().err
+    for bad in ("-1", "nan", "inf"):
+        assert main(["simulate", "--participant", "paper", "--controller", "pid", "--reference", "step:10",
+                     "--parameters", "{}", "--slew-per-s", bad]) == 2
+        assert "--slew-per-s" in capsys.readouterr().err
