@@ -259,8 +259,8 @@ def test_whole_session_through_the_ptys_within_10_percent_of_the_virtual_device(
     experiment, not kept) the 10 N step agrees within 1 %, but the average mean |e| is still +12 %: the
     rest is the acknowledgement's extra tick and the longer delay each path identifies for itself, which
     show most near the ceiling. Designing with the hold in the tuner's simulation did not narrow it (0.206
-    against 0.198 N offline). Held here to 1.25 times the virtual device's mean and 1.15 times its std and RMSE, so that
-    a broken path still fails, and reported as not met.
+    against 0.198 N offline). Held here to 1.25 times the virtual device's mean and 1.15 times its std
+    and RMSE, so that a broken path still fails, and reported as not met.
     """
     references = [{"kind": "step", "amplitude": a} for a in (10, 15, 20)] + \
         [{"kind": "sine", "amplitude": a, "period_s": 8} for a in (10, 15, 20)]

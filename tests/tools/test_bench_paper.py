@@ -48,8 +48,9 @@ def test_population_of_20_runs_whole_and_hybrid_adrc_beats_the_same_tuned_pid(po
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 4's population targets are not met yet: out-of-reach 20 N "
-                   "steps under fatigue and the slow-LAD family's sines (docs/benchmarks.md)")
+@pytest.mark.xfail(strict=False, reason="issue 4's population p95 targets cannot be met with this "
+                   "population: sines the slow-LAD family cannot follow, 20 N steps out of reach under "
+                   "fatigue, and identification under fatigue (docs/benchmarks.md, 'What the figures say')")
 def test_population_meets_the_issues_targets(population_result):
     adrc = population_result["population"]["controllers"]["hybrid-adrc"]
     assert adrc["unstable_runs"] == 0
