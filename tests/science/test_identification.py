@@ -116,6 +116,28 @@ def test_with_the_papers_input_disturbance() -> None:
     assert found.irc.f_max_n < spec.model.irc.f_max_n
 
 
+@pytest.mark.parametrize("label", ["paper#7", "longer-delay#9", "stronger#12", "paper#14"])
+def test_the_delay_survives_fatigue_during_the_experiment(label: str) -> None:
+    """Participants of the benchmark's population (fatigue on: the 99 s experiment takes their force gain
+    down to about 0.6). The whole-record profile, whose model has no fatigue, fits best with no delay at
+    all for these (it gave 10 to 15 ms for true delays of 97 to 188 ms); the rises after each onset keep
+    their timing, and the delay is theirs. Harsher fatigue still defeats it (see docs/benchmarks.md)."""
+    from fesdash.tools.bench_paper import draw_population
+
+    drawn = dict(draw_population(15))[label]
+    spec = ParticipantSpec.from_json(drawn)
+    u = identification_experiment(spec.tolerated_max, H)
+    y = _record(spec, u, seed=drawn["seed"] + 1)
+    result = identify(u, y, H)
+    assert result.details["tau_profile_s"] <= 0.01                      # what the profile alone says
+    assert result.details["profile_overruled_by_onsets"] is True
+    assert abs(result.model.tau_s - spec.model.tau_s) <= 0.025
+    # without fatigue the profile is kept: the rule does not fire on a participant who does not tire
+    fresh = identify(u, _record(spec.replace(fatigue=None), u, seed=drawn["seed"] + 1), H)
+    assert fresh.details["profile_overruled_by_onsets"] is False
+    assert abs(fresh.model.tau_s - spec.model.tau_s) <= 0.020
+
+
 def test_table_one_figures_are_those_of_the_model_returned(clean_results: dict) -> None:
     _, u, y, result = clean_results["paper"]
     assert [row.order for row in result.fit_table] == [1, 2, 3, 4, 5]

@@ -37,6 +37,12 @@ from fesdash.science.model import HammersteinModel
 from fesdash.science.plant import simulate
 
 MIN_SAMPLES = 200
+#: How far (s) the whole-record delay profile may sit from the step rises' own delay before the rises are
+#: believed instead. Without fatigue the two agree within about 20 ms (their independent tails); under
+#: fatigue the profile falls to 0 to 15 ms for true delays of 80 to 190 ms (`fesdash bench paper`'s
+#: population), while the rises stay within about 40 ms of the truth.
+PROFILE_TRUST_S = 0.03
+MAX_ONSET_ITERATIONS = 4
 
 
 def _prepare(u, force_n, period_s: float, alignment: str, validation_fraction: float):
@@ -131,6 +137,7 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
     lad, chosen, fits, d = fit.lad, fit.chosen, fit.fits, fit.d
     d_profile = d
     d_frac = float(d)
+    profile_overruled = False
     # windows from each onset to the rise's first ``onset_rise_s`` after the delay (the profile's + 50 ms)
     windows = onset_windows(u, h, min(max_delay, d + int(round(0.05 / h))), n_train, rise_s=onset_rise_s)
     if not windows:  # sub-sample delay from the profile's parabola (its neighbours at the chosen order)
@@ -140,21 +147,41 @@ def identify(u, force_n, period_s: float, *, alignment: str = "end", validation_
     else:
         # within a sample of the profile's delay: the two estimates err independently, and either alone
         # has tails (seeds where it is 20 ms off) that the other has not
-        def onset(chosen, lad):
+        def onset(chosen, lad, centre):
             prediction = chosen.coefficients @ filtered_basis(u, chosen.shape, lad, h)
-            return onset_delay(prediction, y, windows, max_delay, bounds=(d_profile - 1, d_profile + 1))
+            bounds = None if centre is None else (centre - 1, centre + 1)
+            return onset_delay(prediction, y, windows, max_delay, bounds=bounds)
 
-        d_on, d_on_frac, _ = onset(chosen, lad)
+        def refit(d, chosen, lad):
+            oe = refine_output_error(u, y, rows, h, d, chosen.shape, lad, u_top)
+            fits = fit_table(u, y, rows, oe.lad, d, h, oe.shape.t_min, u_top, max_order)
+            return oe.lad, fits, next(f for f in fits if f.shape.order == chosen.shape.order)
+
+        # A whole-record profile far from what the rises say (more than PROFILE_TRUST_S), or at no delay at
+        # all (muscle always has an electromechanical delay), has been bent by something the model does
+        # not have: a force gain that falls during the run (fatigue) makes a shorter delay with a slower
+        # LAD fit better. The rises, each with its own gain, keep their timing: take theirs, refit there,
+        # and repeat until it holds still.
+        d_free, _, _ = onset(chosen, lad, None)
+        centre = d_profile
+        if d_free != d_profile and (d_profile == 0 or abs(d_free - d_profile) * h > PROFILE_TRUST_S):
+            profile_overruled = True
+            for _ in range(MAX_ONSET_ITERATIONS):
+                if d_free == d:
+                    break
+                d = d_free
+                lad, fits, chosen = refit(d, chosen, lad)
+                d_free, _, _ = onset(chosen, lad, None)
+            centre = d
+        d_on, d_on_frac, _ = onset(chosen, lad, centre)
         if d_on != d:  # refit LAD and IRC at the onset delay, then look once more
             d = d_on
-            oe = refine_output_error(u, y, rows, h, d, chosen.shape, lad, u_top)
-            lad = oe.lad
-            fits = fit_table(u, y, rows, lad, d, h, oe.shape.t_min, u_top, max_order)
-            chosen = next(f for f in fits if f.shape.order == chosen.shape.order)
-            d_on, d_on_frac, _ = onset(chosen, lad)
+            lad, fits, chosen = refit(d, chosen, lad)
+            d_on, d_on_frac, _ = onset(chosen, lad, centre)
         d_frac = d_on_frac if d_on == d else float(d)
     model = HammersteinModel(to_irc(chosen.coefficients, chosen.shape), lad, d_frac * h)
     details = {"tau_profile_s": d_profile * h, "tau_onset_s": d_frac * h if windows else None,
+               "profile_overruled_by_onsets": profile_overruled,
                "weighted": sqrt_w is not None, "delays_tried": delays_tried,
                "arx_fallback": guess.used_fallback, "arx_lad": guess.lad.to_json()}
     return _finish(u, y, h, n_train, model, fits, chosen, tau_paper_rule(u, y, h), "full", t0,
