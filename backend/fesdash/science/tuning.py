@@ -5,7 +5,9 @@ the paper's references (step 10 N, sine 15 N / 8 s, their steady-state windows) 
 models (IRC gain -30 % and +20 %, tau 1.5x, LAD poles -20 % and +20 %, and the worst of these together),
 with the paper's input disturbance and sensor noise (fixed seeds: the same noise for every candidate), so
 that the result is robust rather than fitted to one model. The controller is always designed on the
-*nominal* model; only the simulated participant is perturbed.
+*nominal* model; only the simulated participant is perturbed. Every trial goes through the station gate's
+slew limit on rises when one is given (``slew_per_s``), so that the design is judged on what reaches the
+participant.
 
 Every tunable controller goes through the same search with the same objective and the same budget of
 evaluations (a fair comparison): a 3 x 3 (x 3) grid in log space around a model-based starting point, then
