@@ -21,6 +21,7 @@ run: venv
 test: venv
 	$(BIN)/pip install --quiet -e '.[dev]'
 	@bash .ci/ensure-chromium
+	@bash .ci/ensure-postgres
 	$(BIN)/python -m pytest
 
 lint: venv

@@ -1,5 +1,5 @@
-"""Fixtures for the API tests: an app on a fresh migrated SQLite database, clients logged in by cookie
-(with the CSRF header) or by bearer token."""
+"""Fixtures for the API tests: an app on a fresh migrated database (SQLite, and PostgreSQL for ``api``),
+clients logged in by cookie (with the CSRF header) or by bearer token."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from fesdash.api.auth.passwords import hash_password
 from fesdash.config import load_settings
 from fesdash.store import migrate
 from fesdash.store.repositories import users as users_repo
+from tests.databases import BACKENDS, fresh_database
 
 PASSWORD = "correct-horse-battery"
 
@@ -48,21 +49,23 @@ class Api:
         return b
 
 
-def make_api(tmp_path, monkeypatch, station_factory=None, **settings) -> Iterator[Api]:
-    url = f"sqlite:///{tmp_path / 'api.sqlite3'}"
-    migrate.upgrade(url)
-    s = load_settings(database_url=url, virtual_speed=0, **settings)
-    app = create_app(s, station_factory=station_factory, start_station=station_factory is not None)
-    printed: list[str] = []
-    app.state.context._print_setup_link = printed.append
-    with TestClient(app) as client:
-        yield Api(app, client, printed)
+def make_api(tmp_path, monkeypatch, station_factory=None, database: str = "sqlite",
+             **settings) -> Iterator[Api]:
+    with fresh_database(database, tmp_path) as url:
+        migrate.upgrade(url)
+        s = load_settings(database_url=url, virtual_speed=0, **settings)
+        app = create_app(s, station_factory=station_factory, start_station=station_factory is not None)
+        printed: list[str] = []
+        app.state.context._print_setup_link = printed.append
+        with TestClient(app) as client:
+            yield Api(app, client, printed)
 
 
-@pytest.fixture()
-def api(tmp_path, monkeypatch) -> Iterator[Api]:
-    """An app without a station (auth, users, participants, trials from the store)."""
-    yield from make_api(tmp_path, monkeypatch)
+@pytest.fixture(params=BACKENDS)
+def api(request, tmp_path, monkeypatch) -> Iterator[Api]:
+    """An app without a station (auth, users, participants, trials from the store), on a SQLite file and
+    on PostgreSQL (tests/databases.py)."""
+    yield from make_api(tmp_path, monkeypatch, database=request.param)
 
 
 @pytest.fixture()

@@ -33,7 +33,7 @@ def test_no_setup_link_when_a_user_exists(tmp_path, monkeypatch):
 
     from .conftest import make_api
 
-    url = f"sqlite:///{tmp_path / 'api.sqlite3'}"
+    url = f"sqlite:///{tmp_path / 'db.sqlite3'}"      # the file make_api's SQLite database lives in
     migrate.upgrade(url)
     engine = make_engine(url)
     with make_session_factory(engine)() as db:

@@ -4,13 +4,15 @@ import pytest
 
 from fesdash.store import migrate
 from fesdash.store.engine import make_engine, make_session_factory
+from tests.databases import BACKENDS, fresh_database
 
 
-@pytest.fixture()
-def db_url(tmp_path):
-    url = f"sqlite:///{tmp_path / 'store.sqlite3'}"
-    migrate.upgrade(url)
-    return url
+@pytest.fixture(params=BACKENDS)
+def db_url(request, tmp_path):
+    """A migrated, empty database: a SQLite file, then a PostgreSQL database (tests/databases.py)."""
+    with fresh_database(request.param, tmp_path) as url:
+        migrate.upgrade(url)
+        yield url
 
 
 @pytest.fixture()

@@ -12,11 +12,14 @@ from sqlalchemy import inspect
 from fesdash.store import migrate
 from fesdash.store.engine import StoreNotMigrated, check_migrated, make_engine
 from fesdash.store.models import Base
+from tests.databases import BACKENDS, fresh_database
 
 
-@pytest.fixture()
-def url(tmp_path):
-    return f"sqlite:///{tmp_path / 'db.sqlite3'}"
+@pytest.fixture(params=BACKENDS)
+def url(request, tmp_path):
+    """An empty database: a SQLite file, then a PostgreSQL database (tests/databases.py)."""
+    with fresh_database(request.param, tmp_path) as url:
+        yield url
 
 
 def test_upgrade_on_empty_database_creates_every_table(url):
@@ -43,7 +46,8 @@ def test_unmigrated_database_is_refused_naming_the_command(url):
         check_migrated(engine)
 
 
-def test_sqlite_pragmas_wal_foreign_keys_busy_timeout(url, tmp_path):
+def test_sqlite_pragmas_wal_foreign_keys_busy_timeout(tmp_path):
+    url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
     migrate.upgrade(url)
     engine = make_engine(url)
     with engine.connect() as conn:
