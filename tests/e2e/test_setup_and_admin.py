@@ -69,7 +69,10 @@ def test_admin_manages_users_tokens_and_sees_the_audit_log(page, server):
                       ).status_code == 401
 
     page.get_by_role("link", name="API tokens").click()
-    page.get_by_label("Name").fill("analysis script")
+    # wait for the tokens screen: until it replaces the users screen, a loose "Name" also matches the
+    # users screen's "User name", and the token form is then submitted empty (CI saw that race once)
+    expect(page.get_by_role("heading", name="API tokens", exact=True)).to_be_visible()
+    page.get_by_label("Name", exact=True).fill("analysis script")
     page.get_by_role("button", name="Create token").click()
     token = page.locator("#new-token code").inner_text().strip()
     assert len(token) > 20
