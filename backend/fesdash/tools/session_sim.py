@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import dataclass, field
 from typing import Any
@@ -121,7 +122,7 @@ def add_slew_argument(p: argparse.ArgumentParser) -> None:
 def slew_from_args(args: argparse.Namespace) -> float | None:
     """``--slew-per-s``: None for 0 (unlimited); a negative or non-finite value is refused."""
     value = args.slew_per_s
-    if not (value == value and value >= 0 and value != float("inf")):
+    if not (math.isfinite(value) and value >= 0):
         raise ValueError(f"--slew-per-s: must be a finite number >= 0, got {value!r}")
     return None if value == 0 else float(value)
 
