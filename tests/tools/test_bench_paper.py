@@ -56,3 +56,10 @@ def test_population_meets_the_issues_targets(population_result):
     assert adrc["unstable_runs"] == 0
     assert adrc["step_mean_n_p95"] <= 0.3
     assert adrc["sine_mean_n_p95"] <= 0.8
+
+
+def test_a_bad_slew_limit_is_refused_before_any_work(capsys):
+    from fesdash.cli import main
+
+    assert main(["bench", "paper", "--sections", "fig10", "--slew-per-s", "-1"]) == 2
+    assert "fesdash bench paper: --slew-per-s" in capsys.readouterr().err

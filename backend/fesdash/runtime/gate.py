@@ -52,6 +52,11 @@ DEFAULT_MAX_STIMULATION_S = 1800.0
 Emit = Callable[..., None]
 
 
+def default_slew_per_s(device_max: float) -> float:
+    """The gate's default limit on rises for a device whose range is ``[0, device_max]``."""
+    return device_max / DEFAULT_FULL_RANGE_RISE_S
+
+
 @dataclass(frozen=True, slots=True)
 class GateOutput:
     """What the gate did on one tick: the value written, the ceiling in force and the flag bits."""
@@ -77,7 +82,7 @@ class SafetyGate:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s must be a positive number of seconds, not {period_s}")
         if slew_per_s is None:
-            slew_per_s = high / DEFAULT_FULL_RANGE_RISE_S
+            slew_per_s = default_slew_per_s(high)
         if not (math.isfinite(slew_per_s) and slew_per_s > 0):
             raise ValueError(f"slew_per_s must be positive, not {slew_per_s}")
         if not (math.isfinite(ramp_down_s) and 0 < ramp_down_s <= 5):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import sys
 
 #: benchmark name -> module implementing it. A benchmark appears here only once it works.
 BENCHMARKS: dict[str, str] = {
@@ -38,7 +39,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _runner(module):
     def run(args: argparse.Namespace) -> int:
-        result = module.run(args)
+        try:
+            result = module.run(args)
+        except ValueError as exc:  # a refused option, named in the message (e.g. --slew-per-s)
+            print(f"fesdash bench {args.benchmark}: {exc}", file=sys.stderr)
+            return 2
         if args.json:
             print(json.dumps(result, indent=2, sort_keys=False))
         else:

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from fesdash.devices.virtual import VirtualStimulator
-from fesdash.runtime.gate import DEFAULT_FULL_RANGE_RISE_S
+from fesdash.runtime.gate import default_slew_per_s
 from fesdash.science.closed_loop import TrialRun, max_voltage_staircase, simulate_trial
 from fesdash.science.controllers import make_controller
 from fesdash.science.participant import ParticipantSpec, SimulatedParticipant
@@ -41,7 +41,7 @@ PERIOD_S = 0.01
 F_MAX_MARGIN = 0.9
 SESSION_CONTROLLERS = ("hybrid-adrc", "pid")
 #: The station gate's default slew limit on rises for the virtual stimulator (its range in 0.25 s).
-STATION_SLEW_PER_S = VirtualStimulator.intensity_range[1] / DEFAULT_FULL_RANGE_RISE_S
+STATION_SLEW_PER_S = default_slew_per_s(VirtualStimulator.intensity_range[1])
 
 
 @dataclass
