@@ -5,6 +5,7 @@ start-up with a message that names the setting.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import re
 from pathlib import Path
@@ -43,6 +44,22 @@ def parse_device_spec(value: str, kinds: tuple[str, ...], setting: str) -> tuple
     return match["kind"], match["port"]
 
 
+IPNetwork = ipaddress.IPv4Network | ipaddress.IPv6Network
+
+
+def parse_networks(value: str) -> tuple[IPNetwork, ...]:
+    """``"127.0.0.1, 10.0.0.0/8"`` -> networks (a bare address is a /32 or /128); a bad entry is refused."""
+    networks = []
+    for part in (p.strip() for p in value.split(",")):
+        if not part:
+            continue
+        try:
+            networks.append(ipaddress.ip_network(part, strict=False))
+        except ValueError:
+            raise ValueError(f"{part!r} is not an IP address or a CIDR network (e.g. 10.0.0.0/8)") from None
+    return tuple(networks)
+
+
 class Settings(BaseSettings):
     """fesdash's settings (environment variables ``FESDASH_<NAME>``)."""
 
@@ -64,6 +81,13 @@ class Settings(BaseSettings):
     cookie_secure: bool = Field(False, description="Mark the session cookie Secure (set behind a TLS proxy).")
     login_max_failures: int = Field(5, ge=1, description="Failed log-ins per name and address, then a pause.")
     login_window_s: float = Field(300.0, gt=0, description="Window over which failed log-ins are counted.")
+    login_account_max_failures: int = Field(20, ge=1, description="Failed log-ins per account from any "
+                                            "address within login_account_window_s, then the account is "
+                                            "locked until the window has passed (or an admin unlocks it).")
+    login_account_window_s: float = Field(900.0, gt=0, description="Window of the per-account limit.")
+    trusted_proxies: str = Field("", description="Comma-separated IPs/CIDRs of reverse proxies whose "
+                                 "X-Forwarded-For is believed; empty: none (the peer's address is used).")
+    max_body_bytes: int = Field(1048576, gt=0, description="Largest request body accepted, in bytes.")
     allowed_origins: str = Field("", description="Extra Origins accepted on the WebSocket, comma separated "
                                  "(the server's own host is always accepted).")
     frontend_dir: Path | None = Field(None, description="Static files of the dashboard; default: frontend/ "
@@ -98,6 +122,12 @@ class Settings(BaseSettings):
         if not math.isfinite(value) or value < 0:
             raise ValueError("must be a finite factor >= 0 (1 = real time, 0 = as fast as the CPU allows)")
         return value
+
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _proxies_are_networks(cls, value: str) -> str:
+        parse_networks(value)
+        return ",".join(p.strip() for p in value.split(",") if p.strip())
 
     @field_validator("stimulator")
     @classmethod
@@ -134,6 +164,10 @@ class Settings(BaseSettings):
     @property
     def force_sensor_spec(self) -> tuple[str, str | None]:
         return parse_device_spec(self.force_sensor, FORCE_SENSOR_KINDS, "FESDASH_FORCE_SENSOR")
+
+    @property
+    def trusted_proxy_networks(self) -> tuple[IPNetwork, ...]:
+        return parse_networks(self.trusted_proxies)
 
     @property
     def devices_are_virtual(self) -> bool:
