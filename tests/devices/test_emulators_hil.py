@@ -22,6 +22,7 @@ from fesdash.devices.participants import load_participant, load_participant_json
 from fesdash.devices.serial_port import hand_over
 from fesdash.runtime.bus import SampleBus
 from fesdash.runtime.core import Station
+from tests.runtime.commands import run
 from tests.runtime.doubles import ListSink
 
 pytestmark = pytest.mark.hardware
@@ -53,10 +54,9 @@ class Session:
         self.station = Station(PERIOD_S, SampleBus([self.sink], deliver="inline"), opener, self.clock)
         self.k = 0
         device = "virtual" if path == "virtual" else "serial"
-        self.station.handle("open_session", {"session_id": "s1", "device": device,
-                                             "participant_json": None})
+        run(self.station, "open_session", session_id=1, device=device, participant_json=None)
         assert self.station.session.devices.is_virtual == (path == "virtual")
-        self.station.handle("confirm_checklist", {})
+        run(self.station, "confirm_checklist")
         self.ticks(60)  # the ScienceMode2 handshake (Init every 500 ms) completes on these ticks
         assert self.station.status()["state"] == "idle", self.station.status()
 
@@ -78,7 +78,7 @@ class Session:
 
     def run_procedure(self, command: str, limit_s: float, **kwargs) -> dict:
         seen = len(self.sink.events)
-        self.station.handle(command, {"trial_id": f"t{seen}", **kwargs})
+        run(self.station, command, trial_id=seen, **kwargs)
 
         def ends() -> list[dict]:
             return [e for e in self.sink.events[seen:]
@@ -91,7 +91,7 @@ class Session:
 
     def close(self) -> None:
         if self.emulated is not None:
-            self.station.handle("close_session", {}) if self.station.procedure is None else None
+            run(self.station, "close_session") if self.station.procedure is None else None
             self.emulated.close()
 
 
@@ -122,7 +122,7 @@ def test_max_voltage_test_through_the_ptys_matches_the_virtual_device():
 
 def test_frozen_loop_stops_the_emulated_rehastim2_by_its_own_watchdog(serial_session):
     s = serial_session
-    s.station.handle("start_max_voltage_test", {"trial_id": "mvt", "start": 200.0, "step": 10.0,
+    run(s.station, "start_max_voltage_test", **{"trial_id": 1, "start": 200.0, "step": 10.0,
                                                 "step_duration_s": 5.0})
     emulator = s.emulated.stimulator
     s.ticks(1000, until=lambda: emulator.stimulating)  # after the station's settle-to-rest
@@ -169,7 +169,7 @@ def test_faults_stop_stimulation_on_the_next_tick_with_a_reason(serial_session, 
     inject, words, allowed = FAULTS[name]
     s = serial_session
     # a fast staircase, so that updates (and acknowledgements) keep flowing
-    s.station.handle("start_max_voltage_test", {"trial_id": "mvt", "start": 100.0, "step": 10.0,
+    run(s.station, "start_max_voltage_test", **{"trial_id": 1, "start": 100.0, "step": 10.0,
                                                 "step_duration_s": 0.1})
     s.ticks(1000, until=lambda: s.emulated.stimulator.stimulating)  # after the station's settle-to-rest
     s.ticks(50)

@@ -4,6 +4,7 @@ import pytest
 
 from fesdash.runtime.bus import SampleBus
 from fesdash.runtime.core import Station
+from tests.runtime.commands import run
 from tests.runtime.doubles import DoubleOpener, ListSink
 
 PERIOD_S = 0.01
@@ -19,8 +20,8 @@ class Rig:
         self.station = Station(PERIOD_S, self.bus, self.opener)
         self.k = -1
 
-    def open(self, session_id: str = "s1", device: str = "virtual"):
-        self.station.handle("open_session", {"session_id": session_id, "device": device})
+    def open(self, session_id: int = 1, device: str = "virtual"):
+        run(self.station, "open_session", session_id=session_id, device=device)
         return self.opener.last
 
     @property
@@ -39,7 +40,7 @@ class Rig:
         return rec
 
     def cmd(self, name: str, **kwargs):
-        return self.station.handle(name, kwargs)
+        return run(self.station, name, **kwargs)
 
 
 @pytest.fixture

@@ -89,7 +89,7 @@ def test_the_virtual_participant_asks_to_stop_by_itself():
         return DeviceSet(vp.stimulator, vp.sensor, vp.button, True)
 
     rig.station.opener = opener
-    rig.station.handle("open_session", {"session_id": 1})
+    rig.cmd("open_session", session_id=1)
     rig.cmd("start_max_voltage_test", trial_id=3, step_duration_s=1.0)
     for _ in range(5000):
         rig.tick()

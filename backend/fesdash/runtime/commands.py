@@ -1,78 +1,104 @@
 """The station's commands, taken between ticks on the control thread (so no lock is needed).
 
-Each ``cmd_<name>`` answers with the station's status (or ``{"trial_id"}`` for a procedure start) or
-raises ``StationRefused`` with a sentence a clinician understands and the HTTP code (409 not now, 422 the
-request is invalid). The preconditions of DESIGN.md section 3 are checked here, before anything is
-stimulated. ``StationCommands`` is mixed into ``core.Station``, which owns the state and the tick.
+A command is a typed message (``runtime.messages``); ``handle`` dispatches on its type through
+``HANDLERS``. Each handler answers with the station's status (or ``{"trial_id"}`` for a procedure start)
+or raises ``StationRefused`` with a sentence a clinician understands and the HTTP code (409 not now, 422
+the request is invalid). The preconditions of ``docs/safety.md`` are checked here, before anything is
+stimulated. A procedure start that is refused is also announced as a ``procedure_refused`` event with its
+trial id, so that the store settles that trial even when the web side stopped waiting for the answer.
+``StationCommands`` is mixed into ``core.Station``, which owns the state and the tick.
 """
 
 from __future__ import annotations
 
 import contextlib
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from fesdash.runtime import events as ev
+from fesdash.runtime import messages as msg
 from fesdash.runtime.events import StationRefused
-from fesdash.runtime.gate import DEFAULT_MAX_STIMULATION_S, SafetyGate
+from fesdash.runtime.gate import DEFAULT_MAX_STIMULATION_S, MAX_STIMULATION_S_LIMIT, SafetyGate
 from fesdash.runtime.loop import LatenessStats
 from fesdash.runtime.monitor import InputMonitor
 from fesdash.runtime.procedures.base import Procedure, check_positive
 from fesdash.runtime.procedures.max_voltage import MaxVoltageTest
-from fesdash.runtime.session import UNCHANGED, Session
+from fesdash.runtime.session import Session
+
+C = TypeVar("C", bound=msg.Command)
+#: The handler of each command type: ``HANDLERS[type(command)](station, command)``.
+HANDLERS: dict[type[msg.Command], Callable[[Any, Any], Any]] = {}
+
+
+def handles(kind: type[C]) -> Callable[[Callable[[Any, C], Any]], Callable[[Any, C], Any]]:
+    def register(fn: Callable[[Any, C], Any]) -> Callable[[Any, C], Any]:
+        HANDLERS[kind] = fn
+        return fn
+    return register
 
 
 class StationCommands:
     """The commands of ``core.Station`` (see there for the attributes they use)."""
 
-    # ---------------------------------------------------------------------------------- commands
-    def handle(self, name: str, kwargs: dict) -> Any:
-        handler = getattr(self, "cmd_" + name, None)
+    # ---------------------------------------------------------------------------------- dispatch
+    def handle(self, command: msg.Command) -> Any:
+        handler = HANDLERS.get(type(command))
         if handler is None:
-            raise StationRefused(f"Unknown station command {name!r}.", 422)
-        return handler(**kwargs)
+            raise StationRefused(f"Unknown station command {type(command).__name__}.", 422)
+        try:
+            return handler(self, command)
+        except StationRefused as exc:
+            self.refused(command, exc.reason, exc.code)
+            raise
+
+    def refused(self, command: msg.Command, reason: str, code: int) -> None:
+        """A refused procedure start is announced with its trial id (see the module's doc)."""
+        if isinstance(command, msg.PROCEDURE_STARTS):
+            self.emit(ev.PROCEDURE_REFUSED, reason, trial_id=command.trial_id, code=code)
 
     def _need_session(self) -> Session:
         if self.session is None:
             raise StationRefused("No session is open on the station.", 409)
         return self.session
 
-    def cmd_open_session(self, session_id: str, device: str = "virtual",
-                         participant_json: Any = None) -> dict:
+    @handles(msg.OpenSession)
+    def cmd_open_session(self, c: msg.OpenSession) -> dict:
         if self.procedure is not None:
             raise StationRefused("A procedure is running; stop it before opening another session.", 409)
-        if device not in ("virtual", "serial"):
-            raise StationRefused(f"device must be 'virtual' or 'serial', not {device!r}.", 422)
-        if device == "serial" and self.speed != 1.0:
+        if c.device not in ("virtual", "serial"):
+            raise StationRefused(f"device must be 'virtual' or 'serial', not {c.device!r}.", 422)
+        if c.device == "serial" and self.speed != 1.0:
             raise StationRefused("Real devices run in real time only; this station runs its virtual clock "
                                  f"at speed {self.speed:g} (FESDASH_VIRTUAL_SPEED).", 409)
         if self.session is not None:
             self._close_devices()
         try:
-            devices = self.opener(device, participant_json, self.clock, self.period_s)
+            devices = self.opener(c.device, c.participant_json, self.clock, self.period_s)
         except StationRefused:
             raise
         except (ValueError, KeyError, TypeError) as exc:
             raise StationRefused(f"The devices could not be opened: {exc}", 422) from None
         except Exception as exc:
             raise StationRefused(f"The devices could not be opened: {exc}", 409) from None
+        # Every session starts from the station's defaults: a cap or dose limit set in the previous
+        # session (another participant, perhaps) never applies unseen here (docs/safety.md).
         gate = SafetyGate(devices.stimulator, self.period_s, self._gate_emit, slew_per_s=self.slew_per_s,
                           ramp_down_s=self.ramp_down_s)
-        for key, value in self._limits.items():
-            setattr(gate, key, value)
         monitor = InputMonitor(devices.sensor.sample_period_s, self.period_s,
                                getattr(devices.sensor, "range_n", None), start_s=self.t_s)
-        self.session = Session(session_id, devices, gate, monitor)
+        self.session = Session(c.session_id, devices, gate, monitor)
         if self.estop_without_session:
             gate.estop(self.estop_without_session, self.t_s)
             self.estop_without_session = None
-        self.emit(ev.SESSION_OPENED, None, device=device, is_virtual=bool(devices.is_virtual))
+        self.emit(ev.SESSION_OPENED, None, device=c.device, is_virtual=bool(devices.is_virtual))
         return self.status()
 
     def _gate_emit(self, kind: str, reason: str | None = None, t_s: float | None = None,
                    **fields: Any) -> None:
         self.emit(kind, reason, t_s, **fields)
 
-    def cmd_close_session(self) -> dict:
+    @handles(msg.CloseSession)
+    def cmd_close_session(self, c: msg.CloseSession) -> dict:
         s = self._need_session()
         if self.procedure is not None:
             raise StationRefused("A procedure is running; stop it before closing the session.", 409)
@@ -96,37 +122,43 @@ class StationCommands:
         self.emit(ev.SESSION_CLOSED, None)
         self.session = None
 
-    def cmd_confirm_checklist(self) -> dict:
+    @handles(msg.ConfirmChecklist)
+    def cmd_confirm_checklist(self, c: msg.ConfirmChecklist) -> dict:
         s = self._need_session()
         s.checklist_confirmed = True
         self.emit(ev.STATE, "The session's checklist was confirmed.")
         return self.status()
 
-    def cmd_tare(self) -> dict:
+    @handles(msg.Tare)
+    def cmd_tare(self, c: msg.Tare) -> dict:
         s = self._need_session()
         if self.armed:
             raise StationRefused("Tare the sensor at rest, not while stimulating.", 409)
         s.devices.sensor.tare()
         return self.status()
 
-    def cmd_set_limits(self, clinician_cap: Any = UNCHANGED, force_cap_n: Any = UNCHANGED,
-                       max_stimulation_s: Any = UNCHANGED, electrode_area_cm2: Any = UNCHANGED) -> dict:
+    @handles(msg.SetLimits)
+    def cmd_set_limits(self, c: msg.SetLimits) -> dict:
         """Set (a number) or remove (None) the clinician's cap, the force cap, the electrode area;
-        ``max_stimulation_s`` None restores the default. Lowering takes effect on the next tick."""
+        ``max_stimulation_s`` None restores the default. Lowering takes effect on the next tick. The limits
+        are the open session's: without one there is nothing to set them on."""
+        s = self._need_session()
         changes: dict[str, Any] = {}
-        for key, value in (("clinician_cap", clinician_cap), ("force_cap_n", force_cap_n),
-                           ("electrode_area_cm2", electrode_area_cm2)):
-            if value is UNCHANGED:
-                continue
-            changes[key] = (None if value is None
-                            else check_positive(key, value, allow_zero=key == "clinician_cap"))
-        if max_stimulation_s is not UNCHANGED:
-            changes["max_stimulation_s"] = (DEFAULT_MAX_STIMULATION_S if max_stimulation_s is None
-                                            else check_positive("max_stimulation_s", max_stimulation_s))
-        self._limits.update(changes)
-        if self.session is not None:
-            for key, value in changes.items():
-                setattr(self.session.gate, key, value)
+        for key, value in c.changes().items():
+            if key == "max_stimulation_s":
+                if value is None:
+                    changes[key] = DEFAULT_MAX_STIMULATION_S
+                    continue
+                x = check_positive(key, value)
+                if x > MAX_STIMULATION_S_LIMIT:
+                    raise StationRefused(f"max_stimulation_s must be at most {MAX_STIMULATION_S_LIMIT:g} s "
+                                         f"(the longest dose of one session), not {x:g}.", 422)
+                changes[key] = x
+            else:
+                changes[key] = None if value is None else check_positive(key, value,
+                                                                         allow_zero=key == "clinician_cap")
+        for key, value in changes.items():
+            setattr(s.gate, key, value)
         self.emit(ev.LIMITS, "The limits were changed.", changes=changes)
         return self.status()
 
@@ -135,7 +167,7 @@ class StationCommands:
         if s.gate.estop_source or self.estop_without_session:
             raise StationRefused("The emergency stop is latched; a clinician must release it first.", 409)
         if s.gate.fault_reason:
-            raise StationRefused(f"The station is in fault ({s.gate.fault_reason}); a clinician must release "
+            raise StationRefused(f"The station is in fault ({s.gate.fault_reason}); a clinician must clear "
                                  "it once the cause is fixed.", 409)
         if self.procedure is not None:
             what = self.procedure.kind.replace("_", " ")
@@ -168,21 +200,23 @@ class StationCommands:
         self.emit(ev.PROCEDURE_STARTED, None, procedure=proc.kind, parameters=proc.parameters)
         return {"trial_id": proc.trial_id}
 
-    def cmd_start_max_voltage_test(self, trial_id: str, start: Any = None, step: Any = None,
-                                   step_duration_s: Any = None, ceiling: Any = None) -> dict:
+    @handles(msg.StartMaxVoltageTest)
+    def cmd_start_max_voltage_test(self, c: msg.StartMaxVoltageTest) -> dict:
         s = self._check_can_start()
         gate = s.gate
         cap = gate.device_max if gate.clinician_cap is None else min(gate.device_max, gate.clinician_cap)
+        ceiling = c.ceiling
         if ceiling is not None:
             ceiling = check_positive("ceiling", ceiling)
             if ceiling > cap:
                 raise StationRefused(f"ceiling {ceiling:g} is above the highest allowed intensity of {cap:g} "
                                      f"{gate.unit} (the device's range and the clinician's cap).", 422)
-        proc = MaxVoltageTest(trial_id, self.period_s, gate.device_max, start=start, step=step,
-                              step_duration_s=step_duration_s, ceiling=cap if ceiling is None else ceiling)
+        proc = MaxVoltageTest(c.trial_id, self.period_s, gate.device_max, start=c.start, step=c.step,
+                              step_duration_s=c.step_duration_s, ceiling=cap if ceiling is None else ceiling)
         return self.start_procedure(proc)
 
-    def cmd_mark_tolerance(self) -> dict:
+    @handles(msg.MarkTolerance)
+    def cmd_mark_tolerance(self, c: msg.MarkTolerance) -> dict:
         if self.procedure is None or self.procedure.done:
             raise StationRefused("Marking the tolerance belongs to the max-voltage test, which is not "
                                  "running.", 409)
@@ -192,23 +226,24 @@ class StationCommands:
             self.gate.begin_stop(self.procedure.reason or "Tolerance marked.", self.t_s)
         return self.status()
 
-    def cmd_start_identification(self, trial_id: str, mode: str = "full", model_json: Any = None) -> dict:
+    @handles(msg.StartIdentification)
+    def cmd_start_identification(self, c: msg.StartIdentification) -> dict:
         from fesdash.runtime.procedures.identification import make_identification_run
         s = self._check_can_start()
-        proc = make_identification_run(trial_id, self.period_s, s.gate, s.max_voltage_done, mode,
-                                       model_json)
+        proc = make_identification_run(c.trial_id, self.period_s, s.gate, s.max_voltage_done, c.mode,
+                                       c.model_json)
         return self.start_procedure(proc)
 
-    def cmd_start_tracking(self, trial_id: str, controller: str, parameters: dict | None = None,
-                           reference_json: Any = None, duration_s: Any = None,
-                           model_json: Any = None) -> dict:
+    @handles(msg.StartTracking)
+    def cmd_start_tracking(self, c: msg.StartTracking) -> dict:
         from fesdash.runtime.procedures.tracking import make_tracking_run
         s = self._check_can_start()
-        proc = make_tracking_run(trial_id, self.period_s, s.gate, s.max_voltage_done, controller,
-                                 parameters, reference_json, duration_s, model_json)
+        proc = make_tracking_run(c.trial_id, self.period_s, s.gate, s.max_voltage_done, c.controller,
+                                 c.parameters, c.reference_json, c.duration_s, c.model_json)
         return self.start_procedure(proc)
 
-    def cmd_participant_stop(self) -> dict:
+    @handles(msg.ParticipantStop)
+    def cmd_participant_stop(self, c: msg.ParticipantStop) -> dict:
         self._need_session()
         if self.procedure is None or self.procedure.done:
             if self.gate is not None:
@@ -217,7 +252,8 @@ class StationCommands:
         self._participant_stop("the dashboard's participant-stop button")
         return self.status()
 
-    def cmd_stop(self) -> dict:
+    @handles(msg.Stop)
+    def cmd_stop(self, c: msg.Stop) -> dict:
         if self.session is None:
             return self.status()
         proc = self.procedure
@@ -226,48 +262,67 @@ class StationCommands:
         self.session.gate.begin_stop("Stopped by the clinician.", self.t_s)
         return self.status()
 
-    def cmd_estop(self, source: str = "unknown") -> dict:
-        self.estop(source)
-        return self.status()
-
     def estop(self, source: str) -> None:
-        """Zero now and latch; the procedure is aborted. Never waits for anything."""
+        """Zero now and latch; the procedure is aborted; the latch is kept on disk (``latch_store``).
+        Never waits for anything but that one small fsync'd write, made after the output is zero."""
         gate = self.gate
         if gate is None:
             first = self.estop_without_session is None
             self.estop_without_session = self.estop_without_session or source
             if first:
                 self.emit(ev.ESTOP, f"Emergency stop ({source}).", source=source)
-            return
-        gate.estop(source, self.t_s)
-        if self.procedure is not None:
-            if not self.procedure.done:
-                self.procedure.abort(f"Emergency stop ({source}).", self.procedure.partial_result())
-            self._end_procedure(self.t_s)   # the output is zero already: the procedure is over now
+        else:
+            gate.estop(source, self.t_s)
+            if self.procedure is not None:
+                if not self.procedure.done:
+                    self.procedure.abort(f"Emergency stop ({source}).", self.procedure.partial_result())
+                self._end_procedure(self.t_s)   # the output is zero already: the procedure is over now
+        self._persist_latch()
 
-    def cmd_release_estop(self, user: str) -> dict:
-        if not user:
+    @handles(msg.ReleaseEstop)
+    def cmd_release_estop(self, c: msg.ReleaseEstop) -> dict:
+        if not c.user:
             raise StationRefused("Releasing the emergency stop needs the name of the clinician.", 422)
         gate = self.gate
+        if gate is not None and gate.fault_reason and self.input_problem:
+            raise StationRefused(f"The cause of the fault is still present: {self.input_problem}", 409)
         if self.estop_without_session:
             self.estop_without_session = None
-            self.emit(ev.RELEASE, f"Released by {user}.", user=user)
+            self.emit(ev.RELEASE, f"Released by {c.user}.", user=c.user)
         if gate is not None and gate.latched:
-            if gate.fault_reason and self.input_problem:
-                raise StationRefused(f"The cause of the fault is still present: {self.input_problem}", 409)
-            gate.release(user, self.t_s)
+            gate.release(c.user, self.t_s)
+        self._persist_latch()
         return self.status()
 
-    def cmd_status(self) -> dict:
+    @handles(msg.ClearFault)
+    def cmd_clear_fault(self, c: msg.ClearFault) -> dict:
+        """Clear a fault (not an e-stop: that needs ``ReleaseEstop``) once its cause is gone."""
+        if not c.user:
+            raise StationRefused("Clearing a fault needs the name of the clinician.", 422)
+        gate = self.gate
+        if gate is None or not gate.fault_reason:
+            raise StationRefused("There is no fault to clear.", 409)
+        if gate.estop_source:
+            raise StationRefused("The emergency stop is latched as well; release it (which also clears the "
+                                 "fault once its cause is gone).", 409)
+        if self.input_problem:
+            raise StationRefused(f"The cause of the fault is still present: {self.input_problem}", 409)
+        gate.release(c.user, self.t_s)
         return self.status()
 
-    def cmd_reset_loop_stats(self) -> dict:
+    @handles(msg.GetStatus)
+    def cmd_status(self, c: msg.GetStatus) -> dict:
+        return self.status()
+
+    @handles(msg.ResetLoopStats)
+    def cmd_reset_loop_stats(self, c: msg.ResetLoopStats) -> dict:
         """Start the loop's lateness statistics afresh (e.g. after start-up, for a benchmark)."""
         self.stats.reset()
         return self.status()
 
     def shutdown(self) -> None:
-        """Stimulation to zero and the devices closed (the web process went away or asked)."""
+        """Stimulation to zero and the devices closed (the web process went away or asked). Not an
+        e-stop: nothing is latched on disk by a shutdown."""
         s = self.session
         if s is not None:
             try:

@@ -8,9 +8,10 @@ is running or the output is above zero): zero on this very tick, the procedure a
 and the fault latched until a clinician releases it. While the station is idle the same problem is shown
 in the status and refuses the start of a procedure, but latches nothing.
 
-Commands (``handle(name, kwargs)``) are taken between ticks, on the control thread, so the station needs
-no lock. A refused command raises ``StationRefused`` with a sentence a clinician understands. The station
-imports nothing of the web or the store: it publishes to the ``SampleBus`` it is given.
+Commands (``handle(command)``, typed messages of ``runtime.messages``) are taken between ticks, on the
+control thread, so the station needs no lock. A refused command raises ``StationRefused`` with a sentence
+a clinician understands. The station imports nothing of the web or the store: it publishes to the
+``SampleBus`` it is given.
 """
 
 from __future__ import annotations
@@ -25,11 +26,12 @@ from fesdash.runtime.bus import SampleBus
 from fesdash.runtime.commands import StationCommands
 from fesdash.runtime.events import StationRefused
 from fesdash.runtime.gate import SafetyGate
+from fesdash.runtime.latch import EstopLatchFile
 from fesdash.runtime.loop import LatenessStats
 from fesdash.runtime.procedures.base import Procedure, Step
-from fesdash.runtime.session import UNCHANGED, DeviceOpener, Session
+from fesdash.runtime.session import DeviceOpener, Session
 
-__all__ = ["UNCHANGED", "DeviceOpener", "DeviceSet", "Session", "Station"]
+__all__ = ["DeviceOpener", "DeviceSet", "Session", "Station"]
 
 LATE_TICK_PERIODS = 3
 
@@ -66,7 +68,9 @@ class Station(StationCommands):
         self.input_problem: str | None = None
         self.estop_without_session: str | None = None
         self.last_record: dict | None = None
-        self._limits: dict[str, Any] = {}
+        #: Where a latched e-stop is kept across restarts (None: in memory only, e.g. in tests).
+        self.latch_store: EstopLatchFile | None = None
+        self._latch_on_disk: str | None = None
         self.realtime: dict = {}     # what the control process achieved (pinning, scheduler), for status
 
     # ------------------------------------------------------------------------------------ events
@@ -76,6 +80,41 @@ class Station(StationCommands):
                  "t_s": self.t_s if t_s is None else t_s, "reason": reason}
         event.update(fields)
         self.bus.event(event)
+
+    # ------------------------------------------------------------------------------ e-stop latch
+    def restore_latch(self) -> None:
+        """Before the first tick: an e-stop latched by an earlier run of the control process (killed,
+        crashed, restarted) is latched again, and announced; only an explicit release clears it."""
+        store = self.latch_store
+        saved = store.load() if store is not None else None
+        if saved is None:
+            return
+        self._latch_on_disk = saved
+        if self.gate is not None:
+            self.gate.estop(saved, self.t_s)
+        else:
+            self.estop_without_session = saved
+        self.emit(ev.ESTOP, f"Emergency stop ({saved}) restored: it was latched when the control process "
+                  "stopped, and stays latched until a clinician releases it.", source=saved, restored=True)
+
+    def _persist_latch(self) -> None:
+        """Keep the file in step with the latch (written on a change only: once per e-stop)."""
+        store = self.latch_store
+        if store is None:
+            return
+        gate = self.gate
+        source = (gate.estop_source if gate else None) or self.estop_without_session
+        if source == self._latch_on_disk:
+            return
+        try:
+            if source is None:
+                store.clear()
+            else:
+                store.save(source)
+            self._latch_on_disk = source
+        except OSError as exc:  # the latch holds in memory; say that it would not survive a restart
+            self.emit(ev.STATE, f"The e-stop latch could not be written to disk ({exc}); it holds until "
+                      "the control process stops.")
 
     # ------------------------------------------------------------------------------------- state
     @property
@@ -251,7 +290,7 @@ class Station(StationCommands):
                            "t_s": round(self.t_s - self._proc_start_s, 6)} if proc else None),
             "checklist_confirmed": s.checklist_confirmed if s else False,
             "max_voltage_done": s.max_voltage_done if s else False,
-            "limits": gate.limits() if gate else dict(self._limits),
+            "limits": gate.limits() if gate else {},
             "t_s": round(self.t_s, 6),
             "period_s": self.period_s,
             "loop": {**self.stats.to_json(), "realtime": self.realtime},

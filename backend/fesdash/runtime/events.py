@@ -13,6 +13,9 @@ from typing import Any
 PROCEDURE_STARTED = "procedure_started"
 PROCEDURE_FINISHED = "procedure_finished"
 PROCEDURE_ABORTED = "procedure_aborted"
+#: A procedure start the station did not carry out (refused, or arrived after its deadline); it carries
+#: the trial id of the start, so that the store settles that trial whoever was waiting for the answer.
+PROCEDURE_REFUSED = "procedure_refused"
 FAULT = "fault"
 ESTOP = "estop"
 RELEASE = "release"

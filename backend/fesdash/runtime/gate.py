@@ -48,6 +48,9 @@ DEFAULT_FULL_RANGE_RISE_S = 0.25
 DEFAULT_RAMP_DOWN_S = 1.0
 #: Default maximum stimulation time of one session (time with a non-zero output), seconds.
 DEFAULT_MAX_STIMULATION_S = 1800.0
+#: The highest maximum stimulation time a clinician may set for one session (3 h of stimulation is far
+#: beyond any session of the protocol; a larger number would mean no dose limit at all).
+MAX_STIMULATION_S_LIMIT = 10800.0
 
 Emit = Callable[..., None]
 

@@ -6,8 +6,12 @@ the loop waits on three channels from the web process:
 - the **e-stop pipe** (one-way, read first, always): a request latches the gate and zeroes the stimulator
   the moment it arrives; a shared counter that the client bumps before it writes to the pipe is checked on
   every tick as well, so an e-stop gets through even if its message could not be written;
-- the **command pipe**: ``(req_id, name, kwargs)``, answered ``(req_id, True, payload)`` or
-  ``(req_id, False, (reason, code))``;
+- the **e-stop socket** (``ControlConfig.estop_socket``, a Unix datagram socket in the data directory):
+  any datagram on it is an e-stop, so that ``fesdash estop`` on the station reaches this process directly,
+  whatever the web process is doing; it is answered with the state;
+- the **command pipe**: typed ``messages.Request`` objects (a command, an id and a deadline), answered
+  with a ``messages.Reply`` of the same id; a request taken after its deadline is refused, not carried
+  out (the web side has stopped waiting for it);
 - its end of the **data pipe** goes the other way: sample batches, events and status snapshots, written by
   the sample bus's delivery thread, never by the tick.
 
@@ -15,6 +19,9 @@ If the command pipe closes (the web process went away) or the parent process cha
 zero at once, what there is is flushed, and the process exits. SIGTERM does the same. At speed 0 the loop
 ticks only while the station is armed (a procedure running or the output above zero) and otherwise
 sleeps on its pipes, so that virtual time does not run away while nothing happens.
+
+A latched e-stop is kept on disk (``runtime.latch``, in ``ControlConfig.state_dir``) and latched again
+before the first tick of the next run of this process.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import logging
 import os
 import select
 import signal
+import socket
 import struct
 import sys
 import threading
@@ -36,9 +44,11 @@ from multiprocessing.connection import Connection
 from multiprocessing.reduction import ForkingPickler
 from typing import Any
 
+from fesdash.runtime import messages as msg
 from fesdash.runtime.bus import SampleBus
 from fesdash.runtime.core import Station
 from fesdash.runtime.events import StationRefused
+from fesdash.runtime.latch import EstopLatchFile
 from fesdash.runtime.loop import make_pacer, tune_for_realtime
 
 log = logging.getLogger(__name__)
@@ -63,6 +73,10 @@ class ControlConfig:
     batch_s: float = 0.04
     slew_per_s: float | None = None
     ramp_down_s: float = 1.0
+    #: Directory of the state that must survive the process (the e-stop latch); None: memory only.
+    state_dir: str | None = None
+    #: Path of the local e-stop socket (``fesdash estop``); None: no socket.
+    estop_socket: str | None = None
 
 
 def resolve_opener(config: ControlConfig) -> Any:
@@ -200,6 +214,12 @@ class ControlLoop:
         self.station.realtime = self.realtime
         self._cmd_fd = cmd_conn.fileno()
         self._fds = [estop_conn.fileno(), self._cmd_fd]
+        self._estop_sock = _bind_estop_socket(config.estop_socket) if config.estop_socket else None
+        if self._estop_sock is not None:
+            self._fds.insert(1, self._estop_sock.fileno())
+        if config.state_dir:
+            self.station.latch_store = EstopLatchFile(config.state_dir)
+        self.station.restore_latch()   # before the first tick: a latched e-stop stays latched
 
     # -------------------------------------------------------------------------------- channels
     def _take_estops(self) -> None:
@@ -207,12 +227,15 @@ class ControlLoop:
         got = False
         try:
             while self.estop_conn.poll():
-                source, requested_perf = self.estop_conn.recv()
-                self.station.estop(str(source))
-                self._estop_done(requested_perf, str(source))
+                request = self.estop_conn.recv()
+                source = str(getattr(request, "source", "e-stop request"))[:200]
+                self.station.estop(source)
+                self._estop_done(getattr(request, "requested_perf", None), source)
                 got = True
         except (EOFError, OSError):
             pass
+        if self._estop_sock is not None:
+            got = self._take_socket_estops() or got
         if self.estop_counter is not None:
             value = self.estop_counter.value
             if value != self._estops_seen:
@@ -221,29 +244,63 @@ class ControlLoop:
                     self.station.estop("e-stop request")
                     self._estop_done(None, "e-stop request")
 
+    def _take_socket_estops(self) -> bool:
+        """Every datagram waiting on the local e-stop socket is an e-stop (its text, if any, names the
+        source); each sender with an address gets the state back."""
+        sock = self._estop_sock
+        assert sock is not None
+        got = False
+        while True:
+            try:
+                data, address = sock.recvfrom(256)
+            except (BlockingIOError, InterruptedError):
+                return got
+            except OSError:
+                return got
+            source = data.decode("utf-8", "replace").strip()[:64] or "local e-stop socket"
+            self.station.estop(source)
+            self._estop_done(None, source)
+            got = True
+            if address:
+                with contextlib.suppress(OSError):
+                    sock.sendto(self.station.state().encode(), address)
+
     def _estop_done(self, requested_perf: float | None, source: str) -> None:
         latency = None if requested_perf is None else time.perf_counter() - requested_perf
         self.station.emit("estop_latency", f"E-stop from {source} applied.", latency_s=latency)
 
     def _take_command(self) -> None:
         try:
-            req_id, name, kwargs = self.cmd_conn.recv()
+            request = self.cmd_conn.recv()
         except (EOFError, OSError):
             self.stop("the web process went away (command pipe closed)")
             return
         started = time.perf_counter()
+        if not isinstance(request, msg.Request):
+            log.error("not a station request: %r", type(request))
+            return
+        command = request.command
+        name = type(command).__name__
         try:
-            if name == "shutdown":
+            if request.expired():
+                # The web side has given up on this command: carrying it out now would stimulate (or
+                # change a limit) with nobody waiting for, or recording, the outcome.
+                reason = (f"The station received '{command.title}' after its deadline and did not carry it "
+                          "out.")
+                self.station.refused(command, reason, 504)
+                reply = msg.Reply(request.id, False, msg.Refusal(reason, 504))
+            elif isinstance(command, msg.Shutdown):
                 self.stop("asked to shut down")
-                reply = (req_id, True, {"state": "shutdown"})
+                reply = msg.Reply(request.id, True, {"state": "shutdown"})
             else:
-                reply = (req_id, True, self.station.handle(name, kwargs or {}))
+                reply = msg.Reply(request.id, True, self.station.handle(command))
         except StationRefused as exc:
-            reply = (req_id, False, (exc.reason, exc.code))
+            reply = msg.Reply(request.id, False, msg.Refusal(exc.reason, exc.code))
         except Exception as exc:  # a bug must not take the loop down with stimulation on
             log.exception("command %s failed", name)
-            reply = (req_id, False, (f"The station could not carry out {name}: {type(exc).__name__}: {exc}",
-                                     500))
+            reason = f"The station could not carry out '{command.title}': {type(exc).__name__}: {exc}"
+            self.station.refused(command, reason, 500)
+            reply = msg.Reply(request.id, False, msg.Refusal(reason, 500))
         with contextlib.suppress(BrokenPipeError, OSError):
             self.cmd_conn.send(reply)
         self._push_status()  # the reply carries the status already; a changed state is pushed at once
@@ -338,6 +395,31 @@ class ControlLoop:
         self._push_status(force=True)
         self.bus.close(timeout_s=2.0)
         self.sink.drain(timeout_s=2.0)
+        if self._estop_sock is not None:
+            with contextlib.suppress(OSError):
+                self._estop_sock.close()
+            with contextlib.suppress(OSError):
+                os.unlink(str(self.config.estop_socket))
+
+
+def _bind_estop_socket(path: str) -> socket.socket | None:
+    """The local e-stop socket, readable and writable by this user only (``fesdash estop`` runs on the
+    station as the same user). A stale socket file of a dead run is replaced. If it cannot be bound the
+    loop runs without it (the web e-stop and the stimulator's own switch still stop)."""
+    try:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        old_umask = os.umask(0o177)
+        try:
+            sock.bind(path)
+        finally:
+            os.umask(old_umask)
+        sock.setblocking(False)
+        return sock
+    except OSError:
+        log.exception("the local e-stop socket %s could not be bound", path)
+        return None
 
 
 def _preload() -> None:

@@ -12,11 +12,9 @@ from fesdash.runtime.monitor import InputMonitor
 #: ``opener(device, participant, clock, period_s) -> DeviceSet``; ``device`` is "virtual" or "serial".
 DeviceOpener = Callable[[str, Any, ManualClock, float], Any]
 
-UNCHANGED: Any = object()
-
 
 class Session:
-    def __init__(self, session_id: str, devices: Any, gate: SafetyGate, monitor: InputMonitor) -> None:
+    def __init__(self, session_id: int, devices: Any, gate: SafetyGate, monitor: InputMonitor) -> None:
         self.session_id = session_id
         self.devices = devices
         self.gate = gate

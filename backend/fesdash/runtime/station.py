@@ -8,8 +8,9 @@
     client.status()                                  # cached snapshot, never waits for the loop
     client.shutdown()                                # stimulation to zero, process gone
 
-Every command is acknowledged: it returns the station's answer (mostly its status dict) or raises
-``StationRefused`` with a clinician-readable ``reason`` and an HTTP ``code`` (409 not now, 422 invalid).
+Every command is a typed message (``runtime.messages``) sent with an id and a deadline, and acknowledged:
+it returns the station's answer (mostly its status dict) or raises ``StationRefused`` with a
+clinician-readable ``reason`` and an HTTP ``code`` (409 not now, 422 invalid, 504 no answer in time).
 Commands are serialised by a lock; ``estop`` takes no lock that a command holds: it bumps a shared counter
 (which the control loop reads every tick) and writes a small message on its own non-blocking pipe (which
 wakes the loop at once), and returns.
@@ -36,6 +37,7 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from fesdash.runtime import messages as msg
 from fesdash.runtime.events import StationRefused
 from fesdash.runtime.process import ControlConfig, control_main
 
@@ -83,7 +85,7 @@ class StationClient:
         self._alive = True
         self._receiver = threading.Thread(target=self._receive, name="fesdash-station-rx", daemon=True)
         self._receiver.start()
-        self._status = self._command("status", {})
+        self._status = self._command(msg.GetStatus())
         return self
 
     def shutdown(self, timeout_s: float = 5.0) -> None:
@@ -93,7 +95,7 @@ class StationClient:
         self._closing = True  # the pipe's end that follows is not a death
         if self._alive:
             with contextlib.suppress(StationRefused):
-                self._command("shutdown", {}, timeout_s=timeout_s)
+                self._command(msg.Shutdown(), timeout_s=timeout_s)
         self._worker.join(timeout_s)
         if not self.in_thread and self._worker.is_alive():
             self._worker.terminate()  # SIGTERM: the loop zeroes the stimulator on its way out
@@ -126,87 +128,93 @@ class StationClient:
         self.shutdown()
 
     # -------------------------------------------------------------------------------- commands
-    def _command(self, name: str, kwargs: dict, timeout_s: float = COMMAND_TIMEOUT_S) -> Any:
+    def _command(self, command: msg.Command, timeout_s: float = COMMAND_TIMEOUT_S) -> Any:
+        """Send ``command`` with a deadline ``timeout_s`` from now and wait for its reply until then. At
+        the deadline the control process refuses the command if it has not taken it yet; if it has, its
+        outcome reaches the store through the station's events (``docs/safety.md``), so giving up here
+        never leaves a stimulation unrecorded."""
         if not self.alive:
             raise StationRefused(*_DEAD)
         with self._cmd_lock:
-            req_id = next(self._ids)
+            request = msg.Request(next(self._ids), command, time.monotonic() + timeout_s)
             try:
-                self._cmd.send((req_id, name, kwargs))
-                deadline = time.monotonic() + timeout_s
+                self._cmd.send(request)
                 while True:
-                    remaining = deadline - time.monotonic()
+                    remaining = request.deadline - time.monotonic()
                     if remaining <= 0 or not self._cmd.poll(remaining):
-                        raise StationRefused(f"The control process did not answer {name} within "
-                                             f"{timeout_s:g} s.", 503)
-                    got_id, ok, payload = self._cmd.recv()
-                    if got_id == req_id:
-                        break
+                        raise StationRefused(f"The control process did not answer '{command.title}' within "
+                                             f"{timeout_s:g} s; what it did is in the session's record.",
+                                             504)
+                    reply = self._cmd.recv()
+                    if isinstance(reply, msg.Reply) and reply.id == request.id:
+                        break  # (replies to requests given up on earlier are dropped here)
             except (EOFError, BrokenPipeError, OSError):
                 self._alive = False
                 raise StationRefused(*_DEAD) from None
-        if not ok:
-            raise StationRefused(*payload)
-        if isinstance(payload, dict) and "state" in payload and name != "shutdown":
+        if not reply.ok:
+            refusal = reply.payload
+            raise StationRefused(refusal.reason, refusal.code)
+        payload = reply.payload
+        if isinstance(payload, dict) and "state" in payload and not isinstance(command, msg.Shutdown):
             self._status = payload
         return payload
 
-    def open_session(self, session_id: str, device: str = "virtual", participant_json: Any = None) -> dict:
-        return self._command("open_session", {"session_id": session_id, "device": device,
-                                              "participant_json": participant_json})
+    def open_session(self, session_id: int, device: str = "virtual", participant_json: Any = None) -> dict:
+        return self._command(msg.OpenSession(session_id, device, participant_json))
 
     def close_session(self) -> dict:
-        return self._command("close_session", {})
+        return self._command(msg.CloseSession())
 
     def confirm_checklist(self) -> dict:
-        return self._command("confirm_checklist", {})
+        return self._command(msg.ConfirmChecklist())
 
     def tare(self) -> dict:
-        return self._command("tare", {})
+        return self._command(msg.Tare())
 
     def set_limits(self, **limits: Any) -> dict:
         """``clinician_cap``, ``force_cap_n``, ``max_stimulation_s``, ``electrode_area_cm2``: a number sets,
         None removes (``max_stimulation_s``: back to the default), a keyword left out stays as it is."""
-        allowed = {"clinician_cap", "force_cap_n", "max_stimulation_s", "electrode_area_cm2"}
-        unknown = set(limits) - allowed
-        if unknown:
-            raise StationRefused(f"Unknown limit(s): {', '.join(sorted(unknown))}.", 422)
-        return self._command("set_limits", limits)
+        try:
+            command = msg.SetLimits(**limits)
+        except TypeError:
+            known = {"clinician_cap", "force_cap_n", "max_stimulation_s", "electrode_area_cm2"}
+            unknown = set(limits) - known
+            raise StationRefused(f"Unknown limit(s): {', '.join(sorted(unknown))}.", 422) from None
+        return self._command(command)
 
-    def start_max_voltage_test(self, trial_id: str, start: float | None = None, step: float | None = None,
+    def start_max_voltage_test(self, trial_id: int, start: float | None = None, step: float | None = None,
                                step_duration_s: float | None = None, ceiling: float | None = None) -> dict:
-        return self._command("start_max_voltage_test", {"trial_id": trial_id, "start": start, "step": step,
-                                                        "step_duration_s": step_duration_s,
-                                                        "ceiling": ceiling})
+        return self._command(msg.StartMaxVoltageTest(trial_id, start, step, step_duration_s, ceiling))
 
     def mark_tolerance(self) -> dict:
-        return self._command("mark_tolerance", {})
+        return self._command(msg.MarkTolerance())
 
-    def start_identification(self, trial_id: str, mode: str = "full", model_json: dict | None = None) -> dict:
-        return self._command("start_identification", {"trial_id": trial_id, "mode": mode,
-                                                      "model_json": model_json})
+    def start_identification(self, trial_id: int, mode: str = "full", model_json: dict | None = None) -> dict:
+        return self._command(msg.StartIdentification(trial_id, mode, model_json))
 
-    def start_tracking(self, trial_id: str, controller: str, parameters: dict | None, reference_json: dict,
+    def start_tracking(self, trial_id: int, controller: str, parameters: dict | None, reference_json: dict,
                        duration_s: float, model_json: dict | None) -> dict:
-        return self._command("start_tracking", {"trial_id": trial_id, "controller": controller,
-                                                "parameters": parameters, "reference_json": reference_json,
-                                                "duration_s": duration_s, "model_json": model_json})
+        return self._command(msg.StartTracking(trial_id, controller, parameters, reference_json, duration_s,
+                                               model_json))
 
     def participant_stop(self) -> dict:
-        return self._command("participant_stop", {})
+        return self._command(msg.ParticipantStop())
 
     def stop(self) -> dict:
-        return self._command("stop", {})
+        return self._command(msg.Stop())
 
     def release_estop(self, user: str) -> dict:
-        return self._command("release_estop", {"user": user})
+        return self._command(msg.ReleaseEstop(user))
+
+    def clear_fault(self, user: str) -> dict:
+        return self._command(msg.ClearFault(user))
 
     def reset_loop_stats(self) -> dict:
-        return self._command("reset_loop_stats", {})
+        return self._command(msg.ResetLoopStats())
 
     def refresh_status(self) -> dict:
         """A fresh status from the loop (waits for it; ``status()`` does not)."""
-        return self._command("status", {})
+        return self._command(msg.GetStatus())
 
     # ---------------------------------------------------------------------------------- e-stop
     def estop(self, source: str = "api") -> dict:
@@ -218,9 +226,11 @@ class StationClient:
             return {"accepted": False, "reason": _DEAD[0]}
         counter.value += 1  # read by the loop every tick, whatever happens to the message below
         sent = False
-        if self._estop_lock.acquire(timeout=0.05):
+        # Not even a short wait: another thread holding the lock is sending an e-stop right now, and the
+        # counter above reaches the loop on its next tick anyway.
+        if self._estop_lock.acquire(blocking=False):
             try:
-                self._estop_w.send((str(source)[:200], requested))
+                self._estop_w.send(msg.Estop(str(source)[:200], requested))
                 sent = True
             except (BlockingIOError, BrokenPipeError, OSError):
                 pass
