@@ -10,7 +10,6 @@ zero), then drains the recorder.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import sys
 import threading
@@ -46,8 +45,14 @@ def limit_numeric_threads() -> None:
         os.environ.setdefault(name, value)
 
 
-def _worker_init() -> None:
+def _worker_init(parent_pid: int | None = None) -> None:
+    """A pool worker's start: one numeric thread, and death with the web process ``parent_pid`` even
+    on its ``kill -9`` (``workers.die_with_parent``, docs/safety.md "No process left behind")."""
     limit_numeric_threads()
+    if parent_pid is not None:
+        from fesdash.api.workers import die_with_parent
+
+        die_with_parent(parent_pid)
 
 
 class AppContext:
@@ -165,7 +170,10 @@ class AppContext:
     def pool(self) -> ProcessPoolExecutor:
         with self._pool_lock:
             if self._pool is None:
-                self._pool = ProcessPoolExecutor(self.settings.fit_workers,
-                                                 mp_context=multiprocessing.get_context("spawn"),
-                                                 initializer=_worker_init)
+                from fesdash.api.workers import worker_context
+
+                # Spawned from a thread that lives as long as this process, and told this pid: the
+                # workers die with it (docs/safety.md, "No process left behind").
+                self._pool = ProcessPoolExecutor(self.settings.fit_workers, mp_context=worker_context(),
+                                                 initializer=_worker_init, initargs=(os.getpid(),))
             return self._pool

@@ -1,12 +1,115 @@
 """What runs in the web process's worker pool (never in the control process, DESIGN.md section 2):
 identification fits, tuning and offline simulations. Top-level functions of plain arguments, so that they
-pickle into a spawned worker; they return plain JSON-able dicts."""
+pickle into a spawned worker; they return plain JSON-able dicts.
+
+Also how those workers die with the web process (docs/safety.md, "No process left behind"):
+``worker_context()`` is the pool's multiprocessing context and ``die_with_parent`` runs in each worker's
+initializer."""
 
 from __future__ import annotations
 
+import ctypes
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from multiprocessing.context import BaseContext, SpawnContext, SpawnProcess
 from typing import Any
 
 import numpy as np
+
+#: ``prctl`` option (linux/prctl.h): the signal the kernel sends this process when its parent dies.
+PR_SET_PDEATHSIG = 1
+#: Where the parent-death signal cannot be armed (not Linux): how often a worker looks at its parent.
+PARENT_POLL_S = 0.2
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this pool worker die with the web process ``parent_pid``, also when that is killed with
+    SIGKILL (no ``atexit``, no pool shutdown then). A worker blocked on its call queue would never
+    notice by itself: it holds both ends of that pipe, so it never reads end-of-file.
+
+    On Linux the kernel sends SIGKILL the moment the parent goes (``PR_SET_PDEATHSIG``): nothing to run
+    in the worker, so not delayed by a fit holding the GIL. The parent may already be gone by the time
+    the signal is armed (nobody would send it then): hence the check of ``getppid()`` right after.
+    Elsewhere a daemon thread polls ``getppid()``."""
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(0)
+    if not armed:
+        threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), name="fesdash-parent-watch",
+                         daemon=True).start()
+
+
+def _exit_when_orphaned(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(0)
+
+
+class _Keeper:
+    """One daemon thread of the web process that starts every pool worker.
+
+    Linux sends the parent-death signal when the *thread* that forked the child ends, not the process.
+    ``ProcessPoolExecutor`` forks a worker in whichever thread calls ``submit``: a request thread (anyio
+    retires idle ones after 10 s) or the station client's delivery thread (gone when the control process
+    is restarted). A worker forked there would be killed while the web process lives, and the pool
+    broken (``BrokenProcessPool``). This thread ends only with the process."""
+
+    def __init__(self) -> None:
+        self._jobs: queue.SimpleQueue[tuple[Callable[[], Any], Future]] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def call(self, fn: Callable[[], Any]) -> Any:
+        if threading.current_thread() is self._thread:
+            return fn()
+        with self._lock:
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="fesdash-pool-keeper", daemon=True)
+                self._thread.start()
+        done: Future = Future()
+        self._jobs.put((fn, done))
+        return done.result()
+
+    def _run(self) -> None:
+        while True:
+            fn, done = self._jobs.get()
+            try:
+                done.set_result(fn())
+            except BaseException as exc:  # handed to the caller, who raises it
+                done.set_exception(exc)
+
+
+_keeper = _Keeper()
+
+
+class _KeeperSpawnProcess(SpawnProcess):
+    """A spawned process forked by the keeper thread (see ``_Keeper``)."""
+
+    @staticmethod
+    def _Popen(process_obj: Any) -> Any:  # noqa: N802 - multiprocessing's hook name
+        return _keeper.call(lambda: SpawnProcess._Popen(process_obj))
+
+
+class _KeeperSpawnContext(SpawnContext):
+    Process = _KeeperSpawnProcess
+
+
+def worker_context() -> BaseContext:
+    """The pool's multiprocessing context: spawn (no fork of a threaded web process), its workers forked
+    by a thread that lives as long as the web process (see ``_Keeper``)."""
+    return _KeeperSpawnContext()
 
 
 def fit_identification(mode: str, u: list[float] | np.ndarray, force_n: list[float] | np.ndarray,
