@@ -77,7 +77,7 @@ def test_sigkill_mid_trial_leaves_an_interrupted_trial_with_its_samples(tmp_path
         with connect(f"ws://127.0.0.1:{port}/api/sessions/{sid}/live",
                      additional_headers={"Cookie": cookie}) as ws:
             # Long steps: the trial is still running when the server is killed.
-            r = c.post(f"/api/sessions/{sid}/max-voltage-test", json={"start": 5, "step": 1,
+            r = c.post(f"/api/sessions/{sid}/max-voltage-test", json={"start": 5, "step": 5,
                                                                         "step_duration_s": 30})
             assert r.status_code == 202, r.text
             trial_id = r.json()["trial_id"]
@@ -86,7 +86,7 @@ def test_sigkill_mid_trial_leaves_an_interrupted_trial_with_its_samples(tmp_path
             while time.monotonic() < until:
                 msg = json.loads(ws.recv(timeout=5))
                 if msg["type"] == "samples":
-                    mine = [s for s in msg["samples"] if s.get("trial_id") == str(trial_id)]
+                    mine = [s for s in msg["samples"] if s.get("trial_id") == trial_id]
                     if mine:
                         first_seq = first_seq if first_seq is not None else mine[0]["seq"]
                         last_t, last_seen = mine[-1]["t_s"], time.monotonic()

@@ -59,7 +59,10 @@ def test_checklist_tare_limits_close(station_api, client, session_id):
     assert station_api.ctx.station.status()["checklist_confirmed"]
     assert client.post(f"/api/sessions/{session_id}/tare").status_code == 200
     r = client.post(f"/api/sessions/{session_id}/limits", json={"clinician_cap": 40, "force_cap_n": 25})
-    assert r.status_code == 200 and r.json()["limits"] == {"clinician_cap": 40, "force_cap_n": 25}
+    # What the session shows is what the gate applies, the untouched limits included.
+    assert r.status_code == 200 and r.json()["limits"] == {"clinician_cap": 40, "force_cap_n": 25,
+                                                           "max_stimulation_s": 1800.0,
+                                                           "electrode_area_cm2": None}
     limits = station_api.ctx.station.refresh_status()["limits"]
     assert limits["clinician_cap"] == 40 and limits["force_cap_n"] == 25
     r = client.post(f"/api/sessions/{session_id}/limits", json={"force_cap_n": -1})
@@ -67,7 +70,9 @@ def test_checklist_tare_limits_close(station_api, client, session_id):
     # The clinician's cap bounds the max-voltage test's ceiling (the station refuses above it).
     r = client.post(f"/api/sessions/{session_id}/max-voltage-test", json={"ceiling": 60})
     assert r.status_code == 422 and "ceiling" in r.json()["detail"]
-    assert client.get("/api/trials", params={"session_id": session_id}).json()["total"] == 0  # no trace
+    # The refused start is kept, as refused, with the station's sentence (ids are never reused).
+    refused = client.get("/api/trials", params={"session_id": session_id}).json()["items"]
+    assert [t["status"] for t in refused] == ["refused"] and "ceiling" in refused[0]["reason"]
     r = client.post(f"/api/sessions/{session_id}/close")
     assert r.status_code == 200 and r.json()["status"] == "closed" and not r.json()["active"]
     assert client.post(f"/api/sessions/{session_id}/tare").status_code == 409

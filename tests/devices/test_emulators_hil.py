@@ -193,10 +193,10 @@ def test_faults_stop_stimulation_on_the_next_tick_with_a_reason(serial_session, 
         assert s.clock.now() - sent[0] <= 0.1 + PERIOD_S + 1e-9
     # zero on that very tick, the procedure aborted with the reason, its samples kept
     fault_record = s.sink.samples[-1]
-    assert fault_record["stimulation"] == 0.0 and fault_record["trial_id"] == "mvt"
+    assert fault_record["stimulation"] == 0.0 and fault_record["trial_id"] == 1
     aborted = [e for e in s.sink.events if e["kind"] == "procedure_aborted"]
     assert aborted and words in (aborted[-1].get("reason") or "")
-    assert sum(1 for r in s.sink.samples if r["trial_id"] == "mvt") >= 50
+    assert sum(1 for r in s.sink.samples if r["trial_id"] == 1) >= 50
     s.ticks(20)
     if name != "port closed":  # with the line cut, the device stops by its own watchdog instead
         assert not s.emulated.stimulator.stimulating

@@ -26,7 +26,7 @@ def call(ctx: AppContext, fn: Callable[[Any], Any]) -> Any:
     try:
         return fn(station)
     except StationRefused as exc:
-        raise HTTPException(exc.code if exc.code in (409, 422, 503) else 409, exc.reason) from None
+        raise HTTPException(exc.code if exc.code in (409, 422, 503, 504) else 409, exc.reason) from None
     except (TimeoutError, BrokenPipeError, EOFError, ConnectionError) as exc:
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
                             f"the station's control process does not answer ({type(exc).__name__}); "
@@ -70,3 +70,17 @@ def active_session_id(ctx: AppContext) -> int | None:
     st = station_status(ctx)
     sid = st.get("session_id") if st else None
     return int(sid) if sid is not None else None
+
+
+def session_limits(ctx: AppContext, session_id: int) -> dict | None:
+    """The limits the safety gate applies now to ``session_id`` (None when it is not open on the station):
+    what the session shows is what the gate applies."""
+    st = station_status(ctx)
+    if not st or st.get("session_id") is None or int(st["session_id"]) != session_id:
+        return None
+    limits = st.get("limits") or {}
+    return {key: limits.get(key) for key in SESSION_LIMIT_KEYS}
+
+
+#: The limits a clinician sets on a session (``POST /api/sessions/{id}/limits``).
+SESSION_LIMIT_KEYS = ("clinician_cap", "force_cap_n", "max_stimulation_s", "electrode_area_cm2")

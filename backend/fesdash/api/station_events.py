@@ -24,7 +24,8 @@ log = logging.getLogger("fesdash.api")
 
 #: Station events that go into the audit log as they are (DESIGN.md s. 3, issue 6).
 AUDITED = {"procedure_started": "stimulation_started", "procedure_finished": "stimulation_finished",
-           "procedure_aborted": "stimulation_aborted", "stop": "stimulation_stopped",
+           "procedure_aborted": "stimulation_aborted", "procedure_refused": "stimulation_refused",
+           "stop": "stimulation_stopped",
            "participant_stop": "participant_stop", "estop": "estop", "release": "estop_released",
            "clamp": "clamp", "fault": "fault", "limits": "limits_changed",
            "tolerance_marked": "tolerance_marked"}
@@ -55,7 +56,11 @@ class StationEvents:
         if trial is None or trial.status != "running":
             return
         result = event.get("result") or {}
-        if kind == "procedure_finished":
+        if kind == "procedure_refused":
+            # The station did not run it (refused, or the command came after its deadline): settled here
+            # too, since the request that created the trial may have stopped waiting for the answer.
+            trials_repo.finish_trial(db, trial, "refused", reason=event.get("reason") or "refused")
+        elif kind == "procedure_finished":
             self._finished(db, trial, result, event)
         elif kind == "procedure_aborted":
             trials_repo.finish_trial(db, trial, "aborted", reason=event.get("reason") or "aborted",

@@ -17,6 +17,14 @@ import time
 from pathlib import Path
 
 FILE_NAME = "estop.latch"
+#: The control process's local e-stop socket in the same directory (``fesdash estop`` sends to it).
+SOCKET_NAME = "estop.sock"
+
+
+def estop_socket_path(directory: str | os.PathLike[str]) -> str:
+    """The e-stop socket of the station whose state lives in ``directory`` (absolute, so that the CLI
+    finds the same one from any working directory)."""
+    return str((Path(directory) / SOCKET_NAME).resolve())
 
 
 class EstopLatchFile:

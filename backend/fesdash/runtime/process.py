@@ -407,6 +407,7 @@ def _bind_estop_socket(path: str) -> socket.socket | None:
     station as the same user). A stale socket file of a dead run is replaced. If it cannot be bound the
     loop runs without it (the web e-stop and the stimulator's own switch still stop)."""
     try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
         with contextlib.suppress(FileNotFoundError):
             os.unlink(path)
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)

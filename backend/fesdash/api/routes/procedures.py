@@ -28,16 +28,24 @@ ERRORS = {404: {"description": "no such session"},
 
 def _start(ctx, db, request: Request, user, session_id: int, kind: str, parameters: dict,  # noqa: ANN001
            model: dict | None, command) -> TrialAccepted:  # noqa: ANN001
+    """The trial is stored (and committed) before the station is asked, so that whatever the station
+    runs has its trial in the store; it is never deleted (docs/safety.md, "No stimulation goes
+    unrecorded"). A refusal settles it as ``refused`` with the station's sentence; when the station does
+    not answer in time the trial stays ``running`` and the station's own event (``procedure_started``,
+    or ``procedure_refused`` for a command that arrived after its deadline) settles it."""
     row = get_session_row(db, session_id, open_only=True)
     require_active(ctx, row)
     with ctx.station_lock:
         trial = trials_repo.create_trial(db, row.id, kind, parameters, user.id, model=model)
         db.commit()
         try:
-            call(ctx, lambda st: command(st, str(trial.id)))
-        except HTTPException:
-            db.delete(trial)
-            db.commit()
+            call(ctx, lambda st: command(st, trial.id))
+        except HTTPException as exc:
+            if exc.status_code != status.HTTP_504_GATEWAY_TIMEOUT:   # the station will not run it
+                db.refresh(trial)
+                if trial.status == "running":
+                    trials_repo.finish_trial(db, trial, "refused", reason=str(exc.detail))
+                    db.commit()
             raise
     audit.record(db, "procedure_requested", user=user, target=f"trial:{trial.id}",
                  details={"kind": kind, "session_id": row.id,

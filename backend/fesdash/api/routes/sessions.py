@@ -10,7 +10,7 @@ from fesdash.api.auth.core import client_ip
 from fesdash.api.deps import ContextDep, CurrentUser, SessionDep
 from fesdash.api.schemas.common import Offset, Page, PathId, QueryId
 from fesdash.api.schemas.sessions import ChecklistIn, LimitsIn, SessionIn, SessionOut
-from fesdash.api.station_calls import active_session_id, call
+from fesdash.api.station_calls import active_session_id, call, session_limits
 from fesdash.store.models import ClinicalSession, utcnow
 from fesdash.store.repositories import audit, participants
 from fesdash.store.repositories import sessions as sessions_repo
@@ -29,6 +29,10 @@ def session_out(db, ctx, row: ClinicalSession) -> SessionOut:  # noqa: ANN001
     if model is not None:
         out.model, out.model_id = model.model, model.id
     out.active = row.status == "open" and active_session_id(ctx) == row.id
+    if out.active:
+        live = session_limits(ctx, row.id)
+        if live is not None:
+            out.limits = live   # what the gate applies now, never a stale copy
     return out
 
 
@@ -104,10 +108,13 @@ def open_session(body: SessionIn, user: CurrentUser, ctx: ContextDep, request: R
         row = sessions_repo.create_session(db, participant.id, body.device, spec, user.id, body.notes)
         db.commit()
         try:
-            call(ctx, lambda st: st.open_session(str(row.id), body.device, spec))
-        except HTTPException:
-            db.delete(row)
-            db.commit()
+            call(ctx, lambda st: st.open_session(row.id, body.device, spec))
+        except HTTPException as exc:
+            # Refused: the station did not open it. Not answered in time: it may have, and its status
+            # (``active``) says so; the row stays, so that what the station runs has its session.
+            if exc.status_code != status.HTTP_504_GATEWAY_TIMEOUT:
+                db.delete(row)
+                db.commit()
             raise
         if previous is not None and previous != row.id:
             old = sessions_repo.get_session(db, previous)
@@ -169,7 +176,7 @@ def set_limits(session_id: PathId, body: LimitsIn, user: CurrentUser, ctx: Conte
     changes = body.model_dump(exclude_unset=True)
     if changes:
         call(ctx, lambda st: st.set_limits(**changes))
-        row.limits = {**(row.limits or {}), **changes}
+        row.limits = session_limits(ctx, row.id) or {**(row.limits or {}), **changes}
         audit.record(db, "limits_changed", user=user, target=f"session:{row.id}", details=changes,
                      ip=client_ip(request))
         db.commit()

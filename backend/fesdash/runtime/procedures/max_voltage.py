@@ -31,6 +31,19 @@ DEFAULT_STEP_FRACTION = 0.05
 DEFAULT_STEP_DURATION_S = 2.0
 #: A level "gives force" when its settled mean exceeds this (a first look at t_min), newtons.
 FORCE_ONSET_N = 0.5
+#: Bounds of the staircase: the default has 19 levels over 38 s. The plan is counted before it is built,
+#: and a test beyond these is refused (422 naming the bound), since the station builds the plan between
+#: two ticks of the control loop (a staircase of 1e7 levels once blocked it for 12 s). A test may last at
+#: most a whole session's default stimulation time (``gate.DEFAULT_MAX_STIMULATION_S``).
+MAX_LEVELS = 100
+MAX_TEST_DURATION_S = 1800.0
+
+
+def staircase_size(start: float, step: float, ceiling: float) -> int:
+    """How many levels ``staircase_levels`` returns, without building them."""
+    n = math.floor((ceiling - start + 1e-9) / step) + 1 if ceiling >= start - 1e-9 else 0
+    last = start + (n - 1) * step
+    return n + (1 if n == 0 or last < ceiling - 1e-9 else 0)
 
 
 def staircase_levels(start: float, step: float, ceiling: float) -> list[float]:
@@ -49,7 +62,7 @@ def staircase_levels(start: float, step: float, ceiling: float) -> list[float]:
 
 
 class MaxVoltageTest(Procedure):
-    def __init__(self, trial_id: str, period_s: float, device_max: float, *, start: float | None = None,
+    def __init__(self, trial_id: int, period_s: float, device_max: float, *, start: float | None = None,
                  step: float | None = None, step_duration_s: float | None = None,
                  ceiling: float | None = None) -> None:
         start = check_positive("start", device_max * DEFAULT_START_FRACTION if start is None else start)
@@ -64,6 +77,15 @@ class MaxVoltageTest(Procedure):
             raise StationRefused(f"start {start:g} is above the test's ceiling of {ceiling:g}.", 422)
         if step_duration_s < 10 * period_s or step_duration_s > 60:
             raise StationRefused("step_duration_s must be between ten control periods and 60 s.", 422)
+        n_levels = staircase_size(start, step, ceiling)
+        if n_levels > MAX_LEVELS:
+            raise StationRefused(f"step: the staircase from {start:g} to {ceiling:g} in steps of {step:g} "
+                                 f"has {n_levels} levels; at most {MAX_LEVELS} are allowed (take a larger "
+                                 "step).", 422)
+        if n_levels * step_duration_s > MAX_TEST_DURATION_S:
+            raise StationRefused(f"step_duration_s: {n_levels} levels of {step_duration_s:g} s last "
+                                 f"{n_levels * step_duration_s:g} s; the test may last at most "
+                                 f"{MAX_TEST_DURATION_S:g} s (take shorter or fewer steps).", 422)
         super().__init__(trial_id=trial_id, period_s=period_s, kind=KIND,
                          parameters={"start": start, "step": step, "step_duration_s": step_duration_s,
                                      "ceiling": ceiling},
