@@ -69,7 +69,7 @@ export function applyStatus(raw) {
     kind.textContent = "REAL devices";
     kind.className = "badge devices-kind devices-real";
   }
-  document.getElementById("estop-release").hidden = !(current.state === "estop" && loggedIn);
+  showLatchButtons();
   const loop = current.loop;
   if (loop && loop.lateness_ms) {
     const p99 = loop.lateness_ms.p99;
@@ -103,7 +103,13 @@ async function poll() {
 
 export function setLoggedIn(value) {
   loggedIn = value;
+  showLatchButtons();
+}
+
+// A latched E-stop is released; a fault is cleared (once its cause is gone) without any E-stop.
+function showLatchButtons() {
   document.getElementById("estop-release").hidden = !(current.state === "estop" && loggedIn);
+  document.getElementById("fault-clear").hidden = !(current.state === "fault" && loggedIn);
 }
 
 export async function emergencyStop(source) {
@@ -142,6 +148,19 @@ async function release() {
   poll();
 }
 
+async function clearFault() {
+  const ok = window.confirm(`Clear the fault? Cause: ${current.fault_reason || "not given"}. The station ` +
+    "checks that the cause is gone; stimulation stays off until a procedure is started again.");
+  if (!ok) return;
+  try {
+    await api.post("/runtime/clear-fault", {});
+    showBanner("");
+  } catch (err) {
+    showBanner(`The fault was not cleared: ${err.detail || err.message}`, "error");
+  }
+  poll();
+}
+
 export function startStation() {
   const button = document.getElementById("estop");
   button.addEventListener("click", () => emergencyStop("button"));
@@ -153,6 +172,7 @@ export function startStation() {
     }
   }, { capture: true });
   document.getElementById("estop-release").addEventListener("click", release);
+  document.getElementById("fault-clear").addEventListener("click", clearFault);
   poll();
   setInterval(() => {
     if (!document.hidden) poll();

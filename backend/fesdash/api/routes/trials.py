@@ -22,7 +22,7 @@ from fesdash.store.repositories import trials as trials_repo
 router = APIRouter(prefix="/trials", tags=["trials"])
 NOT_FOUND = {404: {"description": "no such trial"}}
 Kind = Literal["max_voltage_test", "identification", "tracking"]
-Status = Literal["running", "completed", "aborted", "interrupted"]
+Status = Literal["running", "completed", "aborted", "interrupted", "refused"]
 
 
 def _get(db, trial_id: int) -> Trial:  # noqa: ANN001
