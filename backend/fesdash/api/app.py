@@ -17,6 +17,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
 from fesdash import __version__
 from fesdash.api.context import AppContext, StationFactory, limit_numeric_threads
@@ -34,6 +35,7 @@ from fesdash.api.routes import (
     trials,
     users,
 )
+from fesdash.api.routes.estop import EstopFastPath
 from fesdash.config import Settings, load_settings
 
 #: The repository's frontend/ next to backend/ (overridden by FESDASH_FRONTEND_DIR).
@@ -48,12 +50,15 @@ def plotly_js_path() -> Path:
 
 def control_config(settings: Settings) -> Any:
     """The control process's configuration from the settings (devices, period, virtual speed)."""
+    from fesdash.runtime.latch import estop_socket_path
     from fesdash.runtime.process import ControlConfig
 
     return ControlConfig(period_s=settings.control_period_s, speed=settings.virtual_speed,
                          settings={"stimulator": settings.stimulator, "force_sensor": settings.force_sensor,
                                    "virtual_participant": settings.virtual_participant,
-                                   "virtual_speed": settings.virtual_speed})
+                                   "virtual_speed": settings.virtual_speed},
+                         state_dir=str(settings.data_dir.resolve()),
+                         estop_socket=estop_socket_path(settings.data_dir))
 
 
 def default_station_factory(settings: Settings, sinks: list[Any]) -> Any:
@@ -93,6 +98,11 @@ def create_app(settings: Settings | None = None, *, station_factory: StationFact
                    audit):
         app.include_router(module.router, prefix="/api")
     app.include_router(live.router, prefix="/api")
+    # A body larger than FESDASH_MAX_BODY_BYTES is refused with 413 while it streams in, before anything
+    # parses it (Starlette's limit, inside the e-stop's path: an e-stop with any body still stops).
+    app.add_middleware(RequestBodyLimitMiddleware, max_body_size=settings.max_body_bytes)
+    # Added after, so outside it: POST /api/estop is answered before anything else of the app runs.
+    app.add_middleware(EstopFastPath)
 
     @app.get("/static/plotly.min.js", include_in_schema=False)
     def plotly_js() -> FileResponse:

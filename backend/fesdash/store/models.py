@@ -25,6 +25,7 @@ from sqlalchemy import (
     Text,
     TypeDecorator,
     UniqueConstraint,
+    func,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -39,7 +40,9 @@ NAMING_CONVENTION = {
 ROLES = ("admin", "clinician")
 DEVICES = ("virtual", "serial")
 TRIAL_KINDS = ("max_voltage_test", "identification", "tracking")
-TRIAL_STATUSES = ("running", "completed", "aborted", "interrupted")
+#: ``refused``: the station did not start it (kept, with the station's sentence, never deleted: ids are
+#: never reused).
+TRIAL_STATUSES = ("running", "completed", "aborted", "interrupted", "refused")
 SESSION_STATUSES = ("open", "closed")
 
 
@@ -83,6 +86,10 @@ class User(Base):
     is_active: Mapped[bool] = mapped_column(Boolean, default=True)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
     last_login_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+
+
+# An expression index is declared beside the class: it needs the mapped column.
+Index("uq_users_username_lower", func.lower(User.username), unique=True)
 
 
 class AuthSession(Base):
@@ -151,8 +158,11 @@ class ParticipantIdentity(Base):
 
 class ClinicalSession(Base):
     __tablename__ = "clinical_sessions"
+    # sqlite_autoincrement: an id is never handed out twice, even after its row is gone (on PostgreSQL
+    # the sequence does that already).
     __table_args__ = (CheckConstraint(_in("device", DEVICES), name="device"),
-                      CheckConstraint(_in("status", SESSION_STATUSES), name="status"))
+                      CheckConstraint(_in("status", SESSION_STATUSES), name="status"),
+                      {"sqlite_autoincrement": True})
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     participant_id: Mapped[int] = mapped_column(ForeignKey("participants.id", ondelete="CASCADE"), index=True)
@@ -175,7 +185,8 @@ class Trial(Base):
                       CheckConstraint(_in("status", TRIAL_STATUSES), name="status"),
                       CheckConstraint("pain_rating IS NULL OR (pain_rating >= 0 AND pain_rating <= 10)",
                                       name="pain_rating"),
-                      Index("ix_trials_status", "status"))
+                      Index("ix_trials_status", "status"),
+                      {"sqlite_autoincrement": True})   # ids never reused (see ClinicalSession)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     session_id: Mapped[int] = mapped_column(ForeignKey("clinical_sessions.id", ondelete="CASCADE"),
