@@ -159,7 +159,9 @@ FAULTS = {
     # the next update goes out within one 0.1 s level (+ the 40 ms period); its answer is due 100 ms later
     "no acknowledgement": (lambda e: setattr(e.stimulator, "respond", False), "within 100 ms", 26),
     "stimulation error": (lambda e: e.stimulator.inject_stimulation_error(-2), "electrode error", 1),
-    "sensor lines stop": (lambda e: setattr(e.sensor, "streaming", False), "force", 4),
+    # the newest sample may be 50 ms old (runtime.monitor: 3 periods + 1 tick + 10 ms for the way there);
+    # the 6th tick without one stops stimulation, 60 ms: within the 100 ms a silent sensor must be caught in
+    "sensor lines stop": (lambda e: setattr(e.sensor, "streaming", False), "force", 6),
     "sensor nonsense": (lambda e: setattr(e.sensor, "nonsense", True), "garbage", 1),
 }
 

@@ -83,22 +83,33 @@ def test_fault_zeroes_on_the_next_tick_aborts_and_keeps_samples(kind):
     assert info.value.code == 409 and "fault" in info.value.reason
 
 
-def test_stale_sensor_faults_after_three_periods():
+def test_a_silent_sensor_faults_once_its_newest_sample_is_too_old_and_within_100_ms():
     rig = stimulating_rig()
+    monitor = rig.station.session.monitor
+    last_taken = rig.station.t_s        # the double dates each sample at the tick that reads it
     rig.sensor.silent = True
-    outs = []
-    for _ in range(4):
+    ticks = 0
+    while rig.stim.output > 0.0:
         rig.tick()
-        outs.append(rig.stim.output)
-    assert outs == [20.0, 20.0, 20.0, 0.0]  # 3 periods without a sample are tolerated, the 4th is not
+        ticks += 1
+        assert ticks < 100
+    silent_s = ticks * 0.01
+    # tolerated exactly while the newest sample is no older than the bound, stopped on the next tick ...
+    assert silent_s - 0.01 <= monitor.stale_after_s + 1e-9 < silent_s
+    assert rig.station.t_s - last_taken == pytest.approx(silent_s)
+    # ... which is well within the 100 ms a silent sensor must be caught in (docs/safety.md)
+    assert silent_s <= 0.06 + 1e-9
     reason = next(e["reason"] for e in rig.sink.events if e["kind"] == "procedure_aborted")
     assert "No force reading" in reason
 
 
-def test_stale_rule_uses_the_slower_of_sensor_and_loop():
+def test_stale_bound_is_three_slower_periods_plus_a_tick_plus_the_transport_allowance():
     rig = Rig()
     rig.open()
-    assert rig.station.session.monitor.stale_after_s == pytest.approx(0.03)
+    assert rig.station.session.monitor.stale_after_s == pytest.approx(0.03 + 0.01 + 0.01)
+    from fesdash.runtime.monitor import stale_after_s
+    assert stale_after_s(0.02, 0.01) == pytest.approx(0.06 + 0.01 + 0.01)   # a slower sensor: its periods
+    assert stale_after_s(0.01, 0.001) == pytest.approx(0.03 + 0.001 + 0.01)  # a 1 kHz loop
 
 
 def test_release_is_refused_while_the_cause_persists_then_accepted():

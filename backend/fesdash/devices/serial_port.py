@@ -11,6 +11,16 @@ therefore opened without parity; the bytes are the same.
 
 Reads never block (timeout 0): the control tick takes what has arrived. Writes may wait a few
 milliseconds for the driver's buffer, never longer (``write_timeout``), then count as a device fault.
+
+The kernel's own part of a read: received bytes (from a USB-serial adapter or a pseudo-terminal) reach the
+line discipline, where a read can see them, only when the kernel's "flip buffer" work has run, in a kernel
+thread of its unbound workqueue (``kworker/uN:M``) at *normal* priority. On a station with a browser and a
+busy process that work waited up to 76 ms (ftrace, ``docs/benchmarks.md``), and the station saw a sensor
+that had sent every sample as silent. While a serial port is open, :data:`TTY_WORK` therefore runs those
+threads at ``SCHED_FIFO`` priority 1: above every normal task, below the control loop (10) and the
+emulators (5); the work is a few microseconds per batch of bytes. It is best effort (it needs the privilege
+the loop's own real-time priority needs), re-checked every few seconds from the reads (the kernel starts new
+worker threads at normal priority), undone when the last port closes, and reported in the loop's status.
 """
 
 from __future__ import annotations
@@ -20,6 +30,8 @@ import os
 import select
 import termios
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import serial
 
@@ -57,7 +69,18 @@ def open_serial(url: str, *, baudrate: int, parity: str = serial.PARITY_NONE,
         raise DeviceError(f"{what}: cannot open port {url}: {text}") from None
     except (OSError, termios.error) as exc:
         raise DeviceError(f"{what}: cannot open port {url}: {exc}") from None
+    TTY_WORK.acquire(port)
     return port
+
+
+def close_port(port: serial.SerialBase | None) -> None:
+    """Close a port opened by :func:`open_serial` (quietly; twice is harmless). When the process's last
+    serial port closes, the kernel's tty work goes back to normal priority."""
+    if port is None:
+        return
+    with contextlib.suppress(serial.SerialException, OSError, TypeError, AttributeError):
+        port.close()
+    TTY_WORK.release(port)
 
 
 def is_pseudo_terminal(url: str) -> bool:
@@ -71,6 +94,7 @@ def read_available(port: serial.SerialBase, what: str) -> bytes:
     # tens of milliseconds, and the tick must not wait. Bytes the worker has not handed over yet come on a
     # later tick. A vanished port (a hung-up pseudo-terminal, an unplugged USB adapter) fails the ioctl with
     # EIO and is reported. URL handlers (socket://, loop://) are polled with read(), timeout 0.
+    TTY_WORK.maintain()
     if type(port).__name__ in _LOCKABLE:
         try:
             waiting = port.in_waiting
@@ -141,3 +165,134 @@ def _write_fd(fd: int, data: bytes, what: str, timeout_s: float) -> None:
             raise DeviceError(f"{what}: the device does not take data (write timed out with {len(view)} of "
                               f"{len(data)} bytes left); is it still connected?")
         select.select([], [fd], [], left)
+
+
+# --- the kernel's tty work -------------------------------------------------------------------------------
+
+#: Priority of the kernel's unbound workers while a serial port is open (SCHED_FIFO; the loop runs at 10).
+TTY_WORK_PRIORITY = 1
+#: How often the reads look for new unbound workers (one read of kthreadd's child list, ~40 us).
+TTY_WORK_CHECK_S = 2.0
+_KWORKER_PREFIX = "kworker/u"   # unbound workers; the per-CPU "kworker/N:M" do not carry tty work
+
+
+class TtyWorkPriority:
+    """Raises the kernel's unbound workqueue threads, which move received serial bytes to the line
+    discipline, to real-time priority while serial ports are open; restores them when the last one closes.
+
+    ``proc`` and the three scheduling calls are parameters for the tests; the defaults are the system's.
+    """
+
+    def __init__(self, proc: Path = Path("/proc"), *, priority: int = TTY_WORK_PRIORITY,
+                 check_s: float = TTY_WORK_CHECK_S,
+                 getscheduler: Callable[[int], int] | None = None,
+                 setscheduler: Callable[[int, int, object], None] | None = None,
+                 getnice: Callable[[int], int] | None = None,
+                 setnice: Callable[[int, int], None] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.proc = proc
+        self.priority = priority
+        self.check_s = check_s
+        self._get = getscheduler or getattr(os, "sched_getscheduler", None)
+        self._set = setscheduler or getattr(os, "sched_setscheduler", None)
+        self._getnice = getnice or (lambda pid: os.getpriority(os.PRIO_PROCESS, pid))
+        self._setnice = setnice or (lambda pid, nice: os.setpriority(os.PRIO_PROCESS, pid, nice))
+        self._clock = clock
+        self._ports: set[int] = set()
+        self._raised: dict[int, int] = {}      # pid -> its nice value before we raised it
+        self._kinds: dict[int, bool] = {}      # kernel thread pid -> is it an unbound worker
+        self._next_check = 0.0
+        #: what was done, for the loop's status (``runtime.loop.tune_for_realtime`` shows this dict)
+        self.report: dict = {"state": "no serial port open", "priority": None, "threads": 0, "raised": 0,
+                             "error": None}
+
+    # -- the ports ---------------------------------------------------------------------------------------
+    def acquire(self, port: object) -> None:
+        first = not self._ports
+        self._ports.add(id(port))
+        if first:
+            self._next_check = 0.0
+            self.maintain()
+
+    def release(self, port: object) -> None:
+        if id(port) not in self._ports:
+            return
+        self._ports.discard(id(port))
+        if not self._ports:
+            self.restore()
+
+    # -- the threads -------------------------------------------------------------------------------------
+    def maintain(self) -> None:
+        """While a port is open: raise any unbound worker not yet raised (at most every ``check_s``)."""
+        if not self._ports or self._set is None or self._get is None:
+            return
+        now = self._clock()
+        if now < self._next_check:
+            return
+        self._next_check = now + self.check_s
+        workers = self._workers()
+        if workers is None:
+            return
+        for pid in list(self._raised):
+            if pid not in workers:
+                del self._raised[pid]          # the kernel retired that worker
+        error = None
+        for pid in workers:
+            try:
+                if self._get(pid) == os.SCHED_FIFO:
+                    continue
+                nice = self._getnice(pid)
+                self._set(pid, os.SCHED_FIFO, os.sched_param(self.priority))
+                self._raised.setdefault(pid, nice)
+            except ProcessLookupError:
+                continue
+            except OSError as exc:           # no CAP_SYS_NICE: the station runs without it, and says so
+                error = f"{type(exc).__name__}: {exc.strerror or exc}"
+                break
+        self.report.update(threads=len(workers), raised=len(self._raised), error=error,
+                           state="not permitted" if error else "raised",
+                           priority=None if error else f"SCHED_FIFO {self.priority}")
+
+    def restore(self) -> None:
+        """Back to normal scheduling, for the workers this object raised."""
+        for pid, nice in list(self._raised.items()):
+            with contextlib.suppress(OSError):
+                if self._comm(pid).startswith(_KWORKER_PREFIX) and self._get is not None and \
+                        self._get(pid) == os.SCHED_FIFO and self._set is not None:
+                    self._set(pid, os.SCHED_OTHER, os.sched_param(0))
+                    self._setnice(pid, nice)
+        self._raised.clear()
+        self.report.update(state="restored (no serial port open)", raised=0)
+
+    def _comm(self, pid: int) -> str:
+        return (self.proc / str(pid) / "comm").read_text().strip()
+
+    def _workers(self) -> list[int] | None:
+        """The unbound kworkers: children of kthreadd (pid 2) named ``kworker/u...``. A thread's name is read
+        once (pids are handed out in sequence, so a pid seen here is the same thread at the next check)."""
+        try:
+            children = (self.proc / "2" / "task" / "2" / "children").read_text().split()
+        except OSError as exc:       # not Linux, or a kernel without CONFIG_PROC_CHILDREN
+            self.report.update(state="unavailable", error=f"{type(exc).__name__}: {exc.strerror or exc}")
+            return None
+        known: dict[int, bool] = {}
+        for text in children:
+            pid = int(text)
+            is_worker = self._kinds.get(pid)
+            if is_worker is None:
+                try:
+                    is_worker = self._comm(pid).startswith(_KWORKER_PREFIX)
+                except (OSError, ValueError):
+                    continue
+            known[pid] = is_worker
+        self._kinds = known
+        return [pid for pid, is_worker in known.items() if is_worker]
+
+
+#: The process's one instance (ports of every driver share it).
+TTY_WORK = TtyWorkPriority()
+
+
+def tty_work_report() -> dict:
+    """What :data:`TTY_WORK` achieved (a live dict: it changes as ports open and close)."""
+    return TTY_WORK.report

@@ -153,10 +153,35 @@ def make_pacer(period_s: float, speed: float) -> DeadlinePacer | VirtualPacer:
     return VirtualPacer(period_s) if speed == 0 else DeadlinePacer(period_s, speed)
 
 
+#: ``mlockall`` flags (Linux): what is mapped now, what will be mapped, each page when first touched
+#: (so that the call does not fault in the whole address space: 360 MB mapped, 120 MB resident here).
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+#: The loop's real-time priority (SCHED_FIFO); the emulators run at 5 and the kernel's tty work at 1
+#: (``devices.serial_port.TTY_WORK``), below it.
+LOOP_PRIORITY = 10
+
+
 def tune_for_realtime(core: int | None = None) -> dict:
     """Best effort, in the control process: pin to one core, ask for a real-time or high priority,
-    and cut the kernel's timer slack so that short sleeps end on time. Returns what was achieved."""
+    and cut the kernel's timer slack so that short sleeps end on time. Returns what was achieved.
+
+    Before the priority is raised (at normal priority, so that it holds up nobody):
+    - a full garbage collection, and ``gc.freeze()``: everything imported so far goes to the permanent
+      generation, so that no later collection walks it. A full collection of the control process (scipy
+      imported) takes about 100 ms; at real-time priority on the pinned core that is 100 ms in which
+      nothing else of that priority runs there (measured: a control process starting on the shared
+      machine held up another station's loop for 35 ms, which faulted as "ran 35.5 ms late");
+    - ``mlockall``, so that the loop's pages stay in memory (no page fault that waits for the disk while a
+      browser takes memory). Only where the lock cannot fail later (CAP_IPC_LOCK, or no lock limit): with
+      a finite limit, ``MCL_FUTURE`` would make a later allocation fail instead.
+    """
+    import gc
+
     achieved: dict = {"pinned": None, "scheduler": "default", "timer_slack_ns": None}
+    gc.collect()
+    gc.freeze()
+    achieved["gc_frozen"] = gc.get_freeze_count()
+    achieved["mlockall"] = _lock_memory()
     if hasattr(os, "sched_setaffinity"):
         try:
             cpus = sorted(os.sched_getaffinity(0))
@@ -166,7 +191,7 @@ def tune_for_realtime(core: int | None = None) -> dict:
         except OSError:
             pass
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(LOOP_PRIORITY))
             achieved["scheduler"] = "SCHED_FIFO"
         except (OSError, AttributeError):
             try:
@@ -183,4 +208,41 @@ def tune_for_realtime(core: int | None = None) -> dict:
                 achieved["timer_slack_ns"] = 1
         except (OSError, AttributeError):
             pass
+    # The kernel's tty work (received serial bytes) at real-time priority while a serial port is open: a
+    # live dict, filled in when the devices open (devices.serial_port).
+    from fesdash.devices.serial_port import tty_work_report
+    achieved["tty_flip_work"] = tty_work_report()
     return achieved
+
+
+CAP_IPC_LOCK = 14
+
+
+def _has_capability(bit: int) -> bool:
+    """Whether this process holds a Linux capability (its effective set, /proc/self/status)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) >> bit & 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
+
+
+def _lock_memory() -> str:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)`` where it cannot fail later; what happened."""
+    if not sys.platform.startswith("linux"):
+        return "not on this platform"
+    try:
+        import ctypes
+        import resource
+        soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+        if soft != resource.RLIM_INFINITY and not _has_capability(CAP_IPC_LOCK):
+            return f"skipped (lock limit {soft} bytes and no CAP_IPC_LOCK)"
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) == 0:
+            return "locked (current and future pages, on first touch)"
+        return f"failed ({os.strerror(ctypes.get_errno())})"
+    except (OSError, AttributeError, ValueError) as exc:
+        return f"failed ({exc})"

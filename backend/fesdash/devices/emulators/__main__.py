@@ -33,12 +33,26 @@ def build_parser() -> argparse.ArgumentParser:
 def _ask_for_realtime() -> str:
     """The emulators stand in for firmware, whose timing the host's load does not disturb: ask for
     SCHED_FIFO priority 5, below the control loop's 10 (runtime.loop), best effort. The loop sleeps in
-    select() between samples, so it never holds a core."""
+    select() between samples, so it never holds a core.
+
+    Firmware has a processor of its own; so the emulators keep off the core the control loop pins itself
+    to (the last one, ``runtime.loop.tune_for_realtime``) where there is another: on it they would wait for
+    the loop's ticks (and for any other real-time process there), and a late emulator is a silent sensor."""
+    notes = []
+    if hasattr(os, "sched_setaffinity"):
+        try:
+            cpus = sorted(os.sched_getaffinity(0))
+            if len(cpus) > 1:
+                os.sched_setaffinity(0, set(cpus[:-1]))
+                notes.append(f"cores {','.join(map(str, cpus[:-1]))}")
+        except OSError:
+            pass
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
-        return "SCHED_FIFO 5"
+        notes.insert(0, "SCHED_FIFO 5")
     except (OSError, AttributeError):
-        return "default scheduling (no permission for a real-time priority)"
+        notes.insert(0, "default scheduling (no permission for a real-time priority)")
+    return ", ".join(notes)
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -65,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     start = clock.now()
     seen_events = 0
+    seen_gaps = 0
     try:
         while args.duration is None or clock.now() - start < args.duration:
             devices.service()
@@ -73,11 +88,18 @@ def main(argv: list[str] | None = None) -> int:
                 for event in log.events[seen_events:]:
                     print(f"[{clock.now() - start:9.3f} s] stimulator: {event}", flush=True)
                 seen_events = len(log.events)
+            gaps = devices.sensor.late_gap_log
+            if len(gaps) != seen_gaps:   # the firmware stand-in was itself late: say so, with the time
+                for at, gap in gaps[seen_gaps:] if len(gaps) > seen_gaps else gaps:
+                    print(f"[{at - start:9.3f} s] sensor: {gap * 1e3:.1f} ms between two writes "
+                          f"(monotonic {at:.3f})", flush=True)
+                seen_gaps = len(gaps)
             devices.wait(0.001)
     except KeyboardInterrupt:
         pass
     finally:
         devices.close()
+        print(devices.sensor.timing_report(), flush=True)
     return 0
 
 

@@ -94,6 +94,13 @@ class LineSensorEmulator:
         self.streaming = True
         self.nonsense = False
         self.announce = True             # answer I? with the sample rate
+        # when the samples really went out (the clock's time of the write, not the sample's own time): a
+        # firmware stand-in that is itself late must not be mistaken for a late host (bench loop --load)
+        self.writes = 0
+        self.longest_gap_s = 0.0
+        self.late_gaps = 0               # gaps longer than 1.5 sample periods
+        self.late_gap_log: list[tuple[float, float]] = []   # (clock time, gap s) of the recent late gaps
+        self._last_write_at: float | None = None
 
     def service(self) -> None:
         now = self._clock.now()
@@ -102,13 +109,31 @@ class LineSensorEmulator:
             if line == "I?" and self.announce:
                 self.terminal.write(f"I kind=sensor version=1 rate_hz={fmt(1 / self.sample_period_s)} "
                                     "axes=3 unit=N\n".encode("ascii"))
+        emitted = False
         for _ in range(1000):  # bounded catch-up
             if now + 1e-9 < self._next_at:
                 break
             self._emit(self._next_at)
             self._next_at += self.sample_period_s
+            emitted = True
         else:
             self._next_at = now + self.sample_period_s
+        if emitted and self.streaming:
+            self.writes += 1
+            if self._last_write_at is not None:
+                gap = now - self._last_write_at
+                self.longest_gap_s = max(self.longest_gap_s, gap)
+                if gap > 1.5 * self.sample_period_s:
+                    self.late_gaps += 1
+                    self.late_gap_log.append((now, gap))
+                    if len(self.late_gap_log) > 1000:
+                        del self.late_gap_log[:500]
+            self._last_write_at = now
+
+    def timing_report(self) -> str:
+        """How regularly the samples went out (one line, for the command line and the benchmark)."""
+        return (f"sensor writes: {self.writes}, longest gap between writes {self.longest_gap_s * 1e3:.1f} "
+                f"ms, gaps over {1.5 * self.sample_period_s * 1e3:.0f} ms: {self.late_gaps}")
 
     def _emit(self, t_s: float) -> None:
         sample = self._source()

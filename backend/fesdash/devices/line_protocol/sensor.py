@@ -34,7 +34,7 @@ from fesdash.devices.line_protocol.lines import (
     key_values,
     number,
 )
-from fesdash.devices.serial_port import open_serial, read_available, write_all
+from fesdash.devices.serial_port import close_port, open_serial, read_available, write_all
 
 NAME = "force sensor"
 AXES = ("x", "y", "z")
@@ -70,6 +70,44 @@ class DriftReport:
         verdict = "within" if self.ok else "OUTSIDE"
         return (f"at rest over {self.duration_s:.1f} s: drift {self.drift_n_per_s:+.4f} N/s ({verdict} "
                 f"+-{self.limit_n_per_s} N/s), mean {self.mean_n:.3f} N, noise std {self.std_n:.3f} N")
+
+
+#: How fast the sensor's clock may run slow against the station's and still be followed (1000 ppm: a
+#: microcontroller crystal is within +-100 ppm; a clock further off fails the sample-rate check long before).
+MAX_CLOCK_DRIFT = 1e-3
+
+
+class StationTime:
+    """The sensor's clock (``t_us``) on the station's clock: ``t = t_dev + offset``.
+
+    The offset is the smallest ``arrival - t_dev`` seen, so that a sample is never dated after it arrived
+    and the way to the host (USB transfers, the kernel's tty work, a tick that reads late) does not move its
+    date. A sensor clock that runs slow makes every ``arrival - t_dev`` grow, and the smallest one would
+    stay behind for ever (its samples would look older and older: a spurious "stale" after some minutes);
+    the offset may therefore also rise, by at most ``MAX_CLOCK_DRIFT`` of the sensor's elapsed time, which a
+    burst of late deliveries cannot do much with (1 ms per second of burst).
+    """
+
+    def __init__(self, max_drift: float = MAX_CLOCK_DRIFT) -> None:
+        self.max_drift = float(max_drift)
+        self.offset_s: float | None = None
+        self._last_dev_s: float | None = None
+
+    def reset(self) -> None:
+        self.offset_s = None
+        self._last_dev_s = None
+
+    def date(self, t_dev_s: float, arrival_s: float) -> float:
+        """The station time at which the sample with device time ``t_dev_s`` (arrived at ``arrival_s``) was
+        taken; never after ``arrival_s``."""
+        candidate = arrival_s - t_dev_s
+        if self.offset_s is None or self._last_dev_s is None:
+            self.offset_s = candidate
+        else:
+            allowed = self.offset_s + self.max_drift * max(0.0, t_dev_s - self._last_dev_s)
+            self.offset_s = min(candidate, allowed)
+        self._last_dev_s = t_dev_s
+        return t_dev_s + self.offset_s
 
 
 class LineParticipantButton:
@@ -121,7 +159,7 @@ class LineForceSensor:
         self._latest: ForceSample | None = None
         self._unread = False
         self._error: str | None = None
-        self._offset_s: float | None = None
+        self._time = StationTime()
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._unwrap_us = 0
@@ -163,17 +201,19 @@ class LineForceSensor:
         self._service()
         if self._error is not None:
             return self._error
-        if self._last_arrival is not None:
-            silent_s = self._clock.now() - self._last_arrival
-            if silent_s > max(5 * self.sample_period_s, 0.05):
-                return f"force sensor: no sample for {silent_s * 1000:.0f} ms (the line went quiet)"
+        latest = self._latest
+        if latest is not None:
+            # judged on when the newest sample was taken (its own timestamp, never after it arrived): the age
+            # of what the station knows, not the time since a tick last found bytes. The runtime's input
+            # monitor judges the same age against a bound no longer than this one and stops first.
+            age_s = self._clock.now() - latest.t_s
+            if age_s > max(5 * self.sample_period_s, 0.05):
+                return f"force sensor: no sample for {age_s * 1000:.0f} ms (the line went quiet)"
         return None
 
     def close(self) -> None:
         port, self._port = self._port, None
-        if port is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                port.close()
+        close_port(port)
 
     # --- calibration and checks ---------------------------------------------------------------------------
 
@@ -334,12 +374,7 @@ class LineForceSensor:
                 self._lost += gap - 1
         self._last_seq, self._last_t_us = seq, t_us
         t_dev_s = (t_us + self._unwrap_us) / 1e6
-        # station time = device time + offset; the offset is the smallest (arrival - device time) seen, so a
-        # sample is never dated after it arrived and transmission jitter does not move the clock.
-        candidate = now - t_dev_s
-        if self._offset_s is None or candidate < self._offset_s:
-            self._offset_s = candidate
-        t_s = t_dev_s + self._offset_s
+        t_s = self._time.date(t_dev_s, now)   # when it was taken, on the station's clock (see StationTime)
         self._history.append((t_dev_s, *raw))
         fx, fy, fz = self._calibrated(raw)
         self._latest = ForceSample(t_s, self._resultant(fx, fy, fz), fx, fy, fz)

@@ -43,7 +43,7 @@ from fesdash.devices.line_protocol.lines import (
     key_values,
     number,
 )
-from fesdash.devices.serial_port import open_serial, read_available, write_all
+from fesdash.devices.serial_port import close_port, open_serial, read_available, write_all
 
 NAME = "line stimulator"
 _SEQ_MOD = 2**32
@@ -131,8 +131,7 @@ class LineStimulator:
             return
         self._send_stop()
         self._port = None
-        with contextlib.suppress(serial.SerialException, OSError):
-            port.close()  # no flush (tcdrain): it could wait for ever on firmware that stopped reading
+        close_port(port)  # no flush (tcdrain): it could wait for ever on firmware that stopped reading
 
     # --- the machinery ----------------------------------------------------------------------------------
 
@@ -176,8 +175,7 @@ class LineStimulator:
             data = read_available(self._port, NAME)
         except DeviceError as exc:
             self._fail(str(exc))
-            with contextlib.suppress(serial.SerialException, OSError):
-                self._port.close()
+            close_port(self._port)
             self._port = None
             return
         for line in self._splitter.feed(data) if data else ():

@@ -37,7 +37,7 @@ from fesdash.devices.sciencemode2 import commands as cmd
 from fesdash.devices.sciencemode2.commands import Command
 from fesdash.devices.sciencemode2.framing import FrameReader, FramingError, Packet
 from fesdash.devices.sciencemode2.settings import StimulationSettings
-from fesdash.devices.serial_port import open_serial, read_available, write_all
+from fesdash.devices.serial_port import close_port, open_serial, read_available, write_all
 
 BAUDRATE = 460800
 NAME = "RehaStim2"
@@ -194,9 +194,7 @@ class RehaStim2Stimulator:
             pass
         finally:
             port, self._port = self._port, None
-            if port is not None:
-                with contextlib.suppress(serial.SerialException, OSError):
-                    port.close()
+            close_port(port)
             self._state = "closed"
             self._closing = False
 
@@ -384,6 +382,4 @@ class RehaStim2Stimulator:
 
     def _close_port_quietly(self) -> None:
         port, self._port = self._port, None
-        if port is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                port.close()
+        close_port(port)
