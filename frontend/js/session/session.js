@@ -140,7 +140,9 @@ export async function render(main, params, ctx) {
       unit: station.unit || (virtual ? "%" : ""),
       stationBlocked: station.state === "estop" ? "The E-stop is latched: release it (top bar) first."
         : station.state === "fault" ? `Station fault: ${station.fault_reason || "see the top bar"}.` : "",
-      lastOf: (kind) => trials.filter((t) => t.kind === kind).at(-1) || null,
+      // A start the station refused ran nothing: the step shows the last trial that ran (the refusal's
+      // sentence was shown when it was refused, and the trial list keeps it).
+      lastOf: (kind) => trials.filter((t) => t.kind === kind && t.status !== "refused").at(-1) || null,
     };
     title.textContent = `Session #${sessionId} (${virtual ? "virtual participant" : "REAL devices"}` +
       `${state.closed ? ", closed" : ""})`;
