@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
@@ -36,6 +37,7 @@ from fesdash.api.routes import (
     users,
 )
 from fesdash.api.routes.estop import EstopFastPath
+from fesdash.api.schemas.common import validation_error_handler
 from fesdash.config import Settings, load_settings
 
 #: The repository's frontend/ next to backend/ (overridden by FESDASH_FRONTEND_DIR).
@@ -98,6 +100,8 @@ def create_app(settings: Settings | None = None, *, station_factory: StationFact
                    audit):
         app.include_router(module.router, prefix="/api")
     app.include_router(live.router, prefix="/api")
+    # 422s list where and why, never the submitted value, and always serialise (NaN input).
+    app.add_exception_handler(RequestValidationError, validation_error_handler)
     # A body larger than FESDASH_MAX_BODY_BYTES is refused with 413 while it streams in, before anything
     # parses it (Starlette's limit, inside the e-stop's path: an e-stop with any body still stops).
     app.add_middleware(RequestBodyLimitMiddleware, max_body_size=settings.max_body_bytes)

@@ -4,14 +4,13 @@ from typing import Any
 
 from pydantic import Field, model_validator
 
-from .common import MAX_ID, Body, Out
+from .common import Body, BodyId, FiniteFloat, JsonObject, Name, Out, StrictIntField, name_or
 from .sessions import ControllerIn
 
 
 class _ModelSource(Body):
-    session_id: int | None = Field(default=None, ge=1, le=MAX_ID,
-                                   description="use this session's identified model")
-    model: dict[str, Any] | None = Field(default=None, description="or a model JSON (DESIGN.md section 5)")
+    session_id: BodyId | None = Field(default=None, description="use this session's identified model")
+    model: JsonObject | None = Field(default=None, description="or a model JSON (DESIGN.md section 5)")
 
     @model_validator(mode="after")
     def _one_source(self) -> _ModelSource:
@@ -21,14 +20,14 @@ class _ModelSource(Body):
 
 
 class SimulateIn(_ModelSource):
-    controller: str | ControllerIn = "hybrid-adrc"
-    reference: dict[str, Any]
-    duration_s: float = Field(default=16.0, gt=0, le=120)
-    seed: int = Field(default=0, ge=0, le=2**31 - 1)
+    controller: name_or(ControllerIn) = "hybrid-adrc"
+    reference: JsonObject
+    duration_s: FiniteFloat = Field(default=16.0, gt=0, le=120)
+    seed: StrictIntField = Field(default=0, ge=0, le=2**31 - 1)
 
 
 class TuneIn(_ModelSource):
-    controller: str = Field(default="hybrid-adrc", min_length=1, max_length=64)
+    controller: Name = "hybrid-adrc"
 
 
 class SimulateOut(Out):

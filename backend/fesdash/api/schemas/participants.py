@@ -5,7 +5,7 @@ from typing import Any, Literal
 
 from pydantic import Field
 
-from .common import Body, Out
+from .common import Body, Out, StrictIntField
 
 Code = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$",
              description="pseudonymous code (letters, digits, _ . -)")
@@ -21,7 +21,7 @@ class IdentityIn(Body):
 class ParticipantIn(Body):
     code: str = Code
     side: Literal["left", "right"] | None = None
-    birth_year: int | None = Field(default=None, ge=1900, le=2100)
+    birth_year: StrictIntField | None = Field(default=None, ge=1900, le=2100)
     condition: str | None = Field(default=None, max_length=2000)
     notes: str = Field(default="", max_length=20000)
     identity: IdentityIn | None = None
@@ -30,7 +30,7 @@ class ParticipantIn(Body):
 class ParticipantPatch(Body):
     code: str | None = Field(default=None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
     side: Literal["left", "right"] | None = None
-    birth_year: int | None = Field(default=None, ge=1900, le=2100)
+    birth_year: StrictIntField | None = Field(default=None, ge=1900, le=2100)
     condition: str | None = Field(default=None, max_length=2000)
     notes: str | None = Field(default=None, max_length=20000)
     identity: IdentityIn | None = None

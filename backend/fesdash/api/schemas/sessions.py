@@ -1,38 +1,48 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import Field, StrictBool, field_validator
 
-from .common import Body, BodyId, Out
+from .common import Body, BodyId, FiniteFloat, JsonObject, Name, Out, check_json_object, name_or
+
+#: Checklist items: the three required ones and a few of the clinic's own.
+MAX_CHECKLIST_ITEMS = 32
+#: Controller parameters: the presets have about a dozen.
+MAX_CONTROLLER_PARAMETERS = 64
+ChecklistKey = Annotated[str, Field(min_length=1, max_length=64)]
 
 
 class SessionIn(Body):
     participant_id: BodyId
     device: Literal["virtual", "serial"] = "virtual"
-    virtual_participant: str | dict[str, Any] | None = Field(
+    virtual_participant: name_or(dict[str, Any]) | None = Field(
         default=None, description="preset name or the virtual-participant JSON of DESIGN.md section 5; "
                                   "default: the station's FESDASH_VIRTUAL_PARTICIPANT")
     notes: str = Field(default="", max_length=20000)
 
+    _bounded = field_validator("virtual_participant")(check_json_object)
+
 
 class ChecklistIn(Body):
-    confirmed: bool
-    items: dict[str, bool] = Field(default_factory=dict)
+    # Strict booleans: a safety confirmation is true, not 1 or "yes".
+    confirmed: StrictBool
+    items: dict[ChecklistKey, StrictBool] = Field(default_factory=dict, max_length=MAX_CHECKLIST_ITEMS)
 
 
 class LimitsIn(Body):
-    clinician_cap: float | None = Field(default=None, ge=0, description="stimulation cap, device units")
-    force_cap_n: float | None = Field(default=None, gt=0, description="measured force above it stops")
-    max_stimulation_s: float | None = Field(default=None, gt=0, description="stimulation time per session")
+    clinician_cap: FiniteFloat | None = Field(default=None, ge=0, description="stimulation cap, device units")
+    force_cap_n: FiniteFloat | None = Field(default=None, gt=0, description="measured force above it stops")
+    max_stimulation_s: FiniteFloat | None = Field(default=None, gt=0,
+                                                  description="stimulation time per session")
 
 
 class MaxVoltageTestIn(Body):
-    start: float | None = Field(default=None, ge=0)
-    step: float | None = Field(default=None, gt=0)
-    step_duration_s: float | None = Field(default=None, gt=0)
-    ceiling: float | None = Field(default=None, gt=0)
+    start: FiniteFloat | None = Field(default=None, ge=0)
+    step: FiniteFloat | None = Field(default=None, gt=0)
+    step_duration_s: FiniteFloat | None = Field(default=None, gt=0)
+    ceiling: FiniteFloat | None = Field(default=None, gt=0)
 
 
 class IdentificationIn(Body):
@@ -40,14 +50,14 @@ class IdentificationIn(Body):
 
 
 class ControllerIn(Body):
-    name: str = Field(min_length=1, max_length=64)
-    parameters: dict[str, Any] = Field(default_factory=dict)
+    name: Name
+    parameters: JsonObject = Field(default_factory=dict, max_length=MAX_CONTROLLER_PARAMETERS)
 
 
 class TrackingIn(Body):
-    controller: str | ControllerIn = "hybrid-adrc"
-    reference: dict[str, Any]
-    duration_s: float = Field(gt=0, le=600)
+    controller: name_or(ControllerIn) = "hybrid-adrc"
+    reference: JsonObject
+    duration_s: FiniteFloat = Field(gt=0, le=600)
 
 
 class SessionOut(Out):

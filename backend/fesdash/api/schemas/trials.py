@@ -5,7 +5,7 @@ from typing import Any
 
 from pydantic import Field
 
-from .common import Body, Out
+from .common import Body, Out, StrictIntField
 
 
 class TrialEventOut(Out):
@@ -44,4 +44,4 @@ class TrialOut(TrialSummary):
 
 class TrialPatch(Body):
     notes: str | None = Field(default=None, max_length=20000)
-    pain_rating: int | None = Field(default=None, ge=0, le=10)
+    pain_rating: StrictIntField | None = Field(default=None, ge=0, le=10)
