@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     scheduling = _ask_for_realtime() if args.realtime else "default scheduling"
     clock = MonotonicClock()
     devices = EmulatedDevices(spec, clock, stimulator=args.stimulator, sample_period_s=args.sample_period,
-                              seed=args.seed, full_scale_nc=args.full_scale_nc)
+                              seed=args.seed, full_scale_nc=args.full_scale_nc, realtime=True)
     print(f"stimulator ({args.stimulator}): {devices.stimulator_pty.path}")
     print(f"force sensor (line): {devices.sensor_pty.path}")
     print(f"scheduling: {scheduling}")

@@ -4,8 +4,11 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import select
+import struct
+import termios
 import tty
 
 
@@ -14,9 +17,16 @@ class PseudoTerminal:
 
     The emulator keeps its own descriptor of the slave open, so the device node stays valid while drivers
     come and go, and a driver closing its end does not end the emulator.
+
+    ``wait_for_kernel`` (the default, for tests in lock-step on virtual time): ``read`` first lets the kernel
+    hand over what the driver wrote (a read on a tty waits for the kernel's flip-buffer work, even
+    non-blocking). Without it (the emulators at real time, ``python -m fesdash.devices.emulators``), ``read``
+    takes only what the line discipline already holds: the firmware stand-in must not wait for the host's
+    kernel thread, which on a loaded station waited up to 280 ms and silenced the emulated sensor with it.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, wait_for_kernel: bool = True) -> None:
+        self.wait_for_kernel = wait_for_kernel
         self.master_fd, self._slave_fd = os.openpty()
         tty.setraw(self._slave_fd)
         os.set_blocking(self.master_fd, False)
@@ -27,6 +37,14 @@ class PseudoTerminal:
         """What the driver has written, without waiting."""
         if self.closed:
             return b""
+        if not self.wait_for_kernel:
+            try:
+                waiting = struct.unpack("i", fcntl.ioctl(self.master_fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+                return os.read(self.master_fd, waiting) if waiting > 0 else b""
+            except (BlockingIOError, InterruptedError):
+                return b""
+            except OSError:
+                return b""
         chunks = []
         for _ in range(64):
             try:

@@ -4,6 +4,7 @@ coupled through one virtual participant, serviced together."""
 from __future__ import annotations
 
 import select
+import time
 
 from fesdash.devices.clock import Clock
 from fesdash.devices.emulators.coupling import DEFAULT_FULL_SCALE_NC, ParticipantCoupling
@@ -20,15 +21,17 @@ class EmulatedDevices:
 
     def __init__(self, spec: ParticipantSpec, clock: Clock, *, stimulator: str = "sciencemode2",
                  sample_period_s: float = 0.01, seed: int | None = None,
-                 full_scale_nc: float = DEFAULT_FULL_SCALE_NC) -> None:
+                 full_scale_nc: float = DEFAULT_FULL_SCALE_NC, realtime: bool = False) -> None:
         if stimulator not in STIMULATOR_KINDS:
             raise ValueError(f"stimulator must be one of {', '.join(STIMULATOR_KINDS)}, not {stimulator!r}")
         self.clock = clock
         self.stimulator_kind = stimulator
         self.coupling = ParticipantCoupling(spec, clock, sample_period_s, seed=seed,
                                             full_scale_nc=full_scale_nc)
-        self.stimulator_pty = PseudoTerminal()
-        self.sensor_pty = PseudoTerminal()
+        # realtime (the command line): never wait for the host kernel's tty work (see PseudoTerminal)
+        self.realtime = realtime
+        self.stimulator_pty = PseudoTerminal(wait_for_kernel=not realtime)
+        self.sensor_pty = PseudoTerminal(wait_for_kernel=not realtime)
         if stimulator == "sciencemode2":
             self.stimulator: RehaStim2Emulator | LineStimulatorEmulator = RehaStim2Emulator(
                 self.stimulator_pty, clock)
@@ -55,7 +58,11 @@ class EmulatedDevices:
         self.sensor.service()
 
     def wait(self, timeout_s: float) -> None:
-        """Sleep until a driver writes or ``timeout_s`` passes (real time; for the command-line loop)."""
+        """Sleep ``timeout_s`` (real time; for the command-line loop), or until a driver writes when the
+        terminals wait for the kernel anyway (select on a tty waits for its flip-buffer work too)."""
+        if self.realtime:
+            time.sleep(max(0.0, timeout_s))
+            return
         fds = [t.master_fd for t in (self.stimulator_pty, self.sensor_pty) if not t.closed]
         if fds:
             select.select(fds, [], [], max(0.0, timeout_s))
