@@ -15,7 +15,7 @@ from fesdash.store import migrate
 from fesdash.store.repositories import users as users_repo
 from tests.databases import BACKENDS, fresh_database
 
-PASSWORD = "correct-horse-battery"
+PASSWORD = "violet-harbour-lantern"
 
 
 class Api:

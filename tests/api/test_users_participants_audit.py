@@ -7,23 +7,23 @@ from fesdash.store.repositories import trials as trepo
 
 def test_users_admin_only_create_list_patch(api, admin, clinician):
     assert clinician.get("/api/users").status_code == 403
-    r = admin.post("/api/users", json={"username": "nurse", "password": "long-enough", "role": "clinician"})
+    r = admin.post("/api/users", json={"username": "nurse", "password": "ward-7-nights", "role": "clinician"})
     assert r.status_code == 201 and r.json()["role"] == "clinician"
     uid = r.json()["id"]
-    assert admin.post("/api/users", json={"username": "nurse", "password": "long-enough",
+    assert admin.post("/api/users", json={"username": "nurse", "password": "ward-7-nights",
                                           "role": "clinician"}).status_code == 409
     r = admin.post("/api/users", json={"username": "x", "password": "short", "role": "clinician"})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "password"
-    r = admin.post("/api/users", json={"username": "y", "password": "long-enough", "role": "root"})
+    r = admin.post("/api/users", json={"username": "y", "password": "ward-7-nights", "role": "root"})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "role"
     assert {u["username"] for u in admin.get("/api/users").json()} == {"admin", "clin", "nurse"}
     assert admin.get(f"/api/users/{uid}").json()["username"] == "nurse"
     assert admin.get("/api/users/9999").status_code == 404
-    nurse = api.login("nurse", "long-enough")
+    nurse = api.login("nurse", "ward-7-nights")
     r = admin.patch(f"/api/users/{uid}", json={"is_active": False})
     assert r.status_code == 200 and r.json()["is_active"] is False
     assert nurse.get("/api/auth/me").status_code == 401  # deactivation ends the log-in at once
-    r = api.client.post("/api/auth/login", json={"username": "nurse", "password": "long-enough"})
+    r = api.client.post("/api/auth/login", json={"username": "nurse", "password": "ward-7-nights"})
     assert r.status_code == 401
     r = admin.patch(f"/api/users/{uid}", json={"role": "admin", "is_active": True,
                                                "password": "another-pass"})
@@ -163,6 +163,7 @@ def test_unknown_api_path_is_json_404_and_plotly_is_served(api):
     assert r.status_code == 404 and r.json()["detail"].startswith("no such endpoint")
     js = api.client.get("/static/plotly.min.js")
     assert js.status_code == 200 and "plotly" in js.text[:2000].lower() and len(js.content) > 1_000_000
-    assert api.client.get("/docs").status_code == 200
+    docs = api.client.get("/docs")  # off: FastAPI's page would load Swagger UI from a CDN
+    assert docs.status_code == 404 and "cdn" not in docs.text.lower()
     index = api.client.get("/")
     assert index.status_code == 200 and "text/html" in index.headers["content-type"]

@@ -30,7 +30,7 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 E2E_SPEED = float(os.environ.get("FESDASH_E2E_SPEED", "0"))
-ADMIN = ("admin", "correct-horse-battery")
+ADMIN = ("admin", "violet-harbour-lantern")
 CLINICIAN = ("clinician", "staple-sensible-cow")
 # The tests take a screenshot of every screen. They refresh the committed ones of docs/user-guide.md only
 # when asked (FESDASH_SCREENSHOTS_DIR=docs/screenshots make test), so a test run leaves the tree clean.

@@ -38,6 +38,7 @@ from fesdash.api.routes import (
 )
 from fesdash.api.routes.estop import EstopFastPath
 from fesdash.api.schemas.common import validation_error_handler
+from fesdash.api.security_headers import SecurityHeadersMiddleware
 from fesdash.config import Settings, load_settings
 
 #: The repository's frontend/ next to backend/ (overridden by FESDASH_FRONTEND_DIR).
@@ -89,7 +90,10 @@ def create_app(settings: Settings | None = None, *, station_factory: StationFact
             ctx.hub.unbind()
             await asyncio.to_thread(ctx.stop)
 
-    app = FastAPI(title="fesdash", version=__version__, docs_url="/docs", openapi_url="/api/openapi.json",
+    # No /docs or /redoc: FastAPI's pages load Swagger UI and ReDoc from a CDN, which the dashboard never
+    # does (and its Content-Security-Policy refuses). The schema itself is served: /api/openapi.json.
+    app = FastAPI(title="fesdash", version=__version__, docs_url=None, redoc_url=None,
+                  openapi_url="/api/openapi.json",
                   lifespan=lifespan,
                   description="FES force-tracking sessions (DESIGN.md section 5). Authenticate with the "
                               "session cookie from POST /api/auth/login (plus the X-CSRF-Token header on "
@@ -107,6 +111,9 @@ def create_app(settings: Settings | None = None, *, station_factory: StationFact
     app.add_middleware(RequestBodyLimitMiddleware, max_body_size=settings.max_body_bytes)
     # Added after, so outside it: POST /api/estop is answered before anything else of the app runs.
     app.add_middleware(EstopFastPath)
+    # Outside even that, so that every response carries them (it only adds headers to the response's
+    # start message: nothing is buffered or parsed).
+    app.add_middleware(SecurityHeadersMiddleware)
 
     @app.get("/static/plotly.min.js", include_in_schema=False)
     def plotly_js() -> FileResponse:

@@ -62,7 +62,8 @@ class AppContext:
         self.engine = make_engine(settings.database_url)
         self.session_factory = make_session_factory(self.engine)
         self.hub = LiveHub()
-        self.limiter = LoginRateLimiter(settings.login_max_failures, settings.login_window_s)
+        self.limiter = LoginRateLimiter(settings.login_max_failures, settings.login_window_s,
+                                        settings.login_account_max_failures, settings.login_account_window_s)
         self.station: Any = None
         self.station_error: str | None = None
         self._station_factory = station_factory

@@ -7,6 +7,11 @@ batch is encoded to JSON once (off the event loop) and handed to every client's 
 Each client has a bounded queue: when a slow client falls behind, its oldest batch is dropped (and
 counted in the next message's ``dropped``), so nobody slows anyone else down and everyone sees the newest
 data (DESIGN.md section 2). Events keep their place in the order and are never pushed out by samples.
+
+Each client also remembers whose credentials opened it (user, log-in session or API token): ``revoke``
+ends the clients of a user who logged out, whose token was revoked, or whose account was deactivated or
+given a new password, at once (the WebSocket endpoint also re-checks the credentials periodically, for
+changes made elsewhere: timeouts, another process).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import math
 import threading
 from collections import deque
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 #: Batches of ~40-50 ms each: 64 of them are about 3 s of data.
@@ -47,19 +53,41 @@ def _slim(value: Any) -> Any:
     return value
 
 
+@dataclass(frozen=True)
+class Credentials:
+    """Whose credentials opened a live client: the user and the log-in session or API token."""
+
+    user_id: int | None = None
+    auth_session_id: str | None = None
+    api_token_id: int | None = None
+
+
+class ClientRevoked(Exception):  # noqa: N818  (an end, not an error of the program)
+    """The client's credentials are no longer valid; ``reason`` goes into the close frame."""
+
+
 class LiveClient:
     """One WebSocket's queue: batches and events in the order they happened; when more than
     ``CLIENT_QUEUE_BATCHES`` batches wait, the oldest batch is dropped (events are kept, up to
     ``CLIENT_QUEUE_EVENTS``)."""
 
-    def __init__(self, session_id: int, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(self, session_id: int, loop: asyncio.AbstractEventLoop,
+                 credentials: Credentials | None = None) -> None:
         self.session_id = session_id
         self.loop = loop
+        self.credentials = credentials or Credentials()
         self._items: deque[tuple[bool, str]] = deque()  # (is_batch, text)
         self._batches = 0
         self._ready = asyncio.Event()
         self.dropped = 0
         self.sent = 0
+        self.revoked: str | None = None
+
+    def revoke(self, reason: str) -> None:
+        """End the client: its next ``next_message`` raises :class:`ClientRevoked` (on its own loop)."""
+        if self.revoked is None:
+            self.revoked = reason
+        self._ready.set()
 
     @property
     def pending_batches(self) -> int:
@@ -88,7 +116,9 @@ class LiveClient:
         self._ready.set()
 
     async def next_message(self) -> str:
-        while not self._items:
+        while not self._items or self.revoked is not None:
+            if self.revoked is not None:
+                raise ClientRevoked(self.revoked)
             self._ready.clear()
             await self._ready.wait()
         is_batch, text = self._items.popleft()
@@ -117,9 +147,9 @@ class LiveHub:
         with self._lock:
             self._clients.clear()
 
-    def subscribe(self, session_id: int) -> LiveClient:
+    def subscribe(self, session_id: int, credentials: Credentials | None = None) -> LiveClient:
         """A client on the calling coroutine's event loop."""
-        client = LiveClient(session_id, asyncio.get_running_loop())
+        client = LiveClient(session_id, asyncio.get_running_loop(), credentials)
         with self._lock:
             self._clients.setdefault(session_id, set()).add(client)
         return client
@@ -131,6 +161,20 @@ class LiveHub:
                 clients.discard(client)
                 if not clients:
                     del self._clients[client.session_id]
+
+    def revoke(self, reason: str, *, user_id: int | None = None, auth_session_id: str | None = None,
+               api_token_id: int | None = None) -> int:
+        """End every client opened with these credentials (any one given matches); thread-safe. Returns
+        how many were told."""
+        with self._lock:
+            clients = [c for cs in self._clients.values() for c in cs]
+        hit = [c for c in clients
+               if (user_id is not None and c.credentials.user_id == user_id)
+               or (auth_session_id is not None and c.credentials.auth_session_id == auth_session_id)
+               or (api_token_id is not None and c.credentials.api_token_id == api_token_id)]
+        for client in hit:
+            _call(client, client.revoke, reason)
+        return len(hit)
 
     @property
     def client_count(self) -> int:

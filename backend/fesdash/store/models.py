@@ -76,6 +76,9 @@ class Base(DeclarativeBase):
 
 
 class User(Base):
+    """An account. ``username`` keeps the case it was given; names are unique case-insensitively (the
+    index on ``lower(username)``, migration 0002)."""
+
     __tablename__ = "users"
     __table_args__ = (CheckConstraint(_in("role", ROLES), name="role"),)
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
-from fesdash.config import SettingsError, load_settings
+from fesdash.config import Settings, SettingsError, load_settings
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,5 +51,14 @@ def run(args: argparse.Namespace) -> int:
 
     app = create_app(settings)
     # One worker: the station has one control process and one set of devices (DESIGN.md section 2).
-    uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="info")
+    uvicorn.run(app, **uvicorn_options(settings))
     return 0
+
+
+def uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """How uvicorn is started. Its proxy headers are off: uvicorn would otherwise believe
+    ``X-Forwarded-For`` from 127.0.0.1 by default, so anyone on the station could choose the address the
+    log-in limit and the audit log see. fesdash reads the header itself, and only from the peers in
+    ``FESDASH_TRUSTED_PROXIES`` (``api.auth.core.client_ip``)."""
+    return {"host": settings.host, "port": settings.port, "workers": 1, "log_level": "info",
+            "proxy_headers": False, "forwarded_allow_ips": []}

@@ -6,11 +6,14 @@ The password is read from standard input (never from the command line, where ``p
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
 from fesdash.config import SettingsError, load_settings
 
-MIN_PASSWORD_LENGTH = 8
+#: The API's rule for user names (api/schemas/auth.py): ASCII, so that names compare alike without regard
+#: to case in Python, SQLite and PostgreSQL.
+USERNAME = re.compile(r"^[A-Za-z0-9_.@-]{1,64}$")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,14 +29,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_create(args: argparse.Namespace) -> int:
+    from fesdash.api.auth.passwords import password_problem
+
     password = sys.stdin.readline().rstrip("\r\n")
-    if len(password) < MIN_PASSWORD_LENGTH:
-        print(f"fesdash user create: password: must be at least {MIN_PASSWORD_LENGTH} characters",
+    name = args.name.strip()
+    if not USERNAME.match(name):
+        print("fesdash user create: NAME: must be 1 to 64 characters of letters, digits and _ . @ -",
               file=sys.stderr)
         return 2
-    name = args.name.strip()
-    if not name or len(name) > 64:
-        print("fesdash user create: NAME: must be 1 to 64 characters", file=sys.stderr)
+    problem = password_problem(password, name)
+    if problem is not None:
+        print(f"fesdash user create: password: {problem}", file=sys.stderr)
         return 2
     try:
         settings = load_settings()

@@ -3,13 +3,31 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, StrictBool, ValidationInfo, field_validator
+
+from fesdash.api.auth.passwords import MAX_PASSWORD_LENGTH, MIN_PASSWORD_LENGTH, password_problem
 
 from .common import Body, Out
 
 Role = Literal["admin", "clinician"]
-Username = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
-Password = Field(min_length=8, max_length=1024)
+#: ASCII only: names are unique case-insensitively (``lower(username)`` in the store), and SQLite's lower()
+#: folds ASCII letters only, so Python and both databases agree on what "the same name" is.
+USERNAME_PATTERN = r"^[A-Za-z0-9_.@-]+$"
+Username = Field(min_length=1, max_length=64, pattern=USERNAME_PATTERN)
+Password = Field(min_length=MIN_PASSWORD_LENGTH, max_length=MAX_PASSWORD_LENGTH,
+                 description=f"at least {MIN_PASSWORD_LENGTH} characters, not a common password and not "
+                             "built on the user name")
+
+
+def check_new_password(value: str | None, info: ValidationInfo) -> str | None:
+    """A new password obeys the rules of ``passwords.password_problem`` (the 422 names the field)."""
+    if value is None:
+        return None
+    username = info.data.get("username") if info.data else None
+    problem = password_problem(value, username if isinstance(username, str) else None)
+    if problem is not None:
+        raise ValueError(problem)
+    return value
 
 
 class UserOut(Out):
@@ -40,6 +58,8 @@ class SetupIn(Body):
     username: str = Username
     password: str = Password
 
+    _password_rules = field_validator("password")(check_new_password)
+
 
 class TokenIn(Body):
     name: str = Field(min_length=1, max_length=100)
@@ -64,8 +84,20 @@ class UserIn(Body):
     password: str = Password
     role: Role
 
+    _password_rules = field_validator("password")(check_new_password)
+
 
 class UserPatch(Body):
+    """A field left out is unchanged. A new password also ends the user's log-in sessions and revokes
+    their API tokens."""
+
     role: Role | None = None
-    is_active: bool | None = None
-    password: str | None = Field(default=None, min_length=8, max_length=1024)
+    is_active: StrictBool | None = None
+    password: str | None = Field(default=None, min_length=MIN_PASSWORD_LENGTH, max_length=MAX_PASSWORD_LENGTH)
+
+    _password_rules = field_validator("password")(check_new_password)
+
+
+class UnlockOut(Out):
+    detail: str
+    was_locked: bool

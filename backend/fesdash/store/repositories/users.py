@@ -1,10 +1,15 @@
-"""Users, log-in sessions and API tokens."""
+"""Users, log-in sessions and API tokens.
+
+User names are unique case-insensitively: ``Ann`` and ``ann`` are one account (the database holds a
+unique index on ``lower(username)``, migration 0002), and a log-in finds the account in any case.
+"""
 
 from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, func, select, update
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from fesdash.store.models import ROLES, ApiToken, AuthSession, User, utcnow
@@ -21,11 +26,18 @@ def count_users(db: Session) -> int:
 def create_user(db: Session, username: str, password_hash: str, role: str) -> User:
     if role not in ROLES:
         raise ValueError(f"role must be one of {', '.join(ROLES)}, not {role!r}")
-    if get_user_by_name(db, username) is not None:
-        raise DuplicateError(f"username {username!r} is taken")
+    existing = get_user_by_name(db, username)
+    if existing is not None:
+        same = "is taken" if existing.username == username else f"is taken (as {existing.username!r}; " \
+            "names are compared without regard to case)"
+        raise DuplicateError(f"username {username!r} {same}")
     user = User(username=username, password_hash=password_hash, role=role, is_active=True)
-    db.add(user)
-    db.flush()
+    try:
+        with db.begin_nested():  # a concurrent create of the same name fails on the index, not here
+            db.add(user)
+            db.flush()
+    except IntegrityError:
+        raise DuplicateError(f"username {username!r} is taken") from None
     return user
 
 
@@ -34,7 +46,8 @@ def get_user(db: Session, user_id: int) -> User | None:
 
 
 def get_user_by_name(db: Session, username: str) -> User | None:
-    return db.scalar(select(User).where(User.username == username))
+    """The account named ``username`` in any case."""
+    return db.scalar(select(User).where(func.lower(User.username) == username.lower()))
 
 
 def list_users(db: Session) -> list[User]:
@@ -97,3 +110,16 @@ def list_api_tokens(db: Session, user_id: int | None = None) -> list[ApiToken]:
     if user_id is not None:
         query = query.where(ApiToken.user_id == user_id)
     return list(db.scalars(query))
+
+
+def revoke_user_tokens(db: Session, user_id: int) -> list[int]:
+    """Revoke every API token of the user that is not revoked yet; the ids of those revoked now."""
+    ids = list(db.scalars(select(ApiToken.id).where(ApiToken.user_id == user_id,
+                                                      ApiToken.revoked_at.is_(None))))
+    if ids:
+        db.execute(update(ApiToken).where(ApiToken.id.in_(ids)).values(revoked_at=utcnow()))
+    return ids
+
+
+def user_auth_session_ids(db: Session, user_id: int) -> list[str]:
+    return list(db.scalars(select(AuthSession.id).where(AuthSession.user_id == user_id)))
