@@ -66,3 +66,15 @@ def test_report_is_self_contained_and_escapes_text():
     assert "RMSE" in html and "0.6" in html and "2 to 7" in html
     assert "&lt;b&gt;x&lt;/b&gt;" in html and "ceiling &lt;90&gt;" in html
     assert "P-7" in html
+
+
+def test_report_lists_the_smoothness_of_the_stimulation_when_the_trial_has_it():
+    meta = {**META, "metrics": {**META["metrics"], "stimulation_std_percent": 13.6,
+                                "stimulation_activity_percent": 4.25, "stimulation_at_zero_fraction": 0.09,
+                                "stimulation_at_ceiling_fraction": 0.43}}
+    html = report_html(meta, _samples(), [])
+    for label, value in (("stimulation std", "13.6"), ("stimulation activity", "4.25"),
+                         ("stimulation at 0", "0.09"), ("stimulation at &gt;= 99 % of the ceiling", "0.43")):
+        row = html.split(f"<th scope='row'>{label}", 1)[1].split("</tr>", 1)[0]
+        assert f"<td>{value}</td>" in row
+    assert "stimulation std" not in report_html(META, _samples(), [])   # an older trial: no such rows

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from fesdash.cli import main
@@ -31,6 +32,15 @@ def test_session_report_has_the_exact_shape_of_design_md():
         kind = t["reference"]["kind"]
         assert t["duration_s"] == (7.0 if kind == "step" else 16.0)
         assert t["metrics"]["window_s"] == ([2.0, 7.0] if kind == "step" else [2.0, 16.0])
+    # the smoothness of the stimulation after the gate, on the window, in % of the session's ceiling
+    for t, run in zip(trials, out.runs, strict=True):
+        m, s = t["metrics"], run.stimulation[run.t_s >= 2.0 - 1e-9]
+        assert run.ceiling == 90.0
+        assert m["stimulation_std_percent"] == pytest.approx(100 * np.std(s, ddof=1) / 90.0, abs=1e-5)
+        assert m["stimulation_activity_percent"] == pytest.approx(
+            100 * np.sqrt(np.mean(np.diff(s) ** 2)) / 90.0, abs=1e-5)
+        assert m["stimulation_at_zero_fraction"] == pytest.approx(np.mean(s <= 0.0), abs=1e-6)
+        assert m["stimulation_at_ceiling_fraction"] == pytest.approx(np.mean(s >= 89.1), abs=1e-6)
     assert [t["controller"] for t in trials[:2]] == ["hybrid-adrc", "pid"]
     assert {t["reference"]["amplitude"] for t in trials} == {10, 15, 20}
     # the controllers were reset with the identified model, not the truth

@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from fesdash.cli import main
 
 PAPER_PID = json.dumps({"kp": 14.0, "ki": 18.0, "kd": 2.0})
@@ -57,3 +59,28 @@ def test_simulate_bad_input_names_the_field(capsys):
         assert main(["simulate", "--participant", "paper", "--controller", "pid", "--reference", "step:10",
                      "--parameters", "{}", "--slew-per-s", bad]) == 2
         assert "--slew-per-s" in capsys.readouterr().err
+
+
+def test_simulate_json_reports_the_smoothness_of_the_stimulation_after_the_gate(capsys):
+    """The metrics carry the four smoothness figures; they are those of the stimulation the gate let
+    through on the window, in % of the ceiling, computed here with numpy from the same trial."""
+    import numpy as np
+
+    from fesdash.devices.participants import load_participant
+    from fesdash.science.closed_loop import simulate_trial
+    from fesdash.science.controllers import make_controller
+    from fesdash.science.references import StepReference
+
+    out = _run_json(capsys, ["simulate", "--participant", "paper", "--controller", "pid", "--reference",
+                             "step:10", "--parameters", PAPER_PID, "--json"])
+    m = out["metrics"]
+    spec = load_participant("paper").replace(seed=0)
+    run = simulate_trial(make_controller("pid", 0.01, json.loads(PAPER_PID)), StepReference(10.0), spec,
+                         7.0, 0.01, 100, ceiling=90.0, slew_per_s=400.0)
+    s = run.stimulation[run.t_s >= 2.0 - 1e-9]
+    assert m["stimulation_std_percent"] == pytest.approx(100 * np.std(s, ddof=1) / 90.0, abs=1e-5)
+    assert m["stimulation_activity_percent"] == pytest.approx(
+        100 * np.sqrt(np.mean(np.diff(s) ** 2)) / 90.0, abs=1e-5)
+    assert m["stimulation_at_zero_fraction"] == pytest.approx(np.mean(s == 0.0), abs=1e-6)
+    assert m["stimulation_at_ceiling_fraction"] == pytest.approx(np.mean(s >= 0.99 * 90.0), abs=1e-6)
+    assert 0.0 < m["stimulation_std_percent"] < 100.0

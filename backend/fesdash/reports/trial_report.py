@@ -17,7 +17,14 @@ from plotly.subplots import make_subplots
 METRIC_LABELS = {"max": ("max |e|", "N"), "mean": ("mean |e|", "N"), "mode": ("mode |e|", "N"),
                  "std": ("std |e|", "N"), "rmse": ("RMSE", "N"), "overshoot": ("overshoot", "%"),
                  "rise_time_s": ("rise time", "s"), "settling_time_s": ("settling time", "s"),
-                 "window_s": ("steady-state window", "s")}
+                 "window_s": ("steady-state window", "s"),
+                 # the stimulation after the gate on the same window (issue 12; not in the paper)
+                 "stimulation_std_percent": ("stimulation std", "% of the ceiling"),
+                 "stimulation_activity_percent": ("stimulation activity (RMS tick-to-tick change)",
+                                                  "% of the ceiling"),
+                 "stimulation_at_zero_fraction": ("stimulation at 0", "fraction of the window's ticks"),
+                 "stimulation_at_ceiling_fraction": ("stimulation at >= 99 % of the ceiling",
+                                                     "fraction of the window's ticks")}
 
 
 def _nan_to_none(values: np.ndarray) -> list:
@@ -55,7 +62,8 @@ def _metrics_table(metrics: dict[str, Any] | None) -> str:
                                               else f"{value:.4g}")
             rows.append(f"<tr><th scope='row'>{html.escape(label)}</th><td>{html.escape(text)}</td>"
                         f"<td>{html.escape(unit)}</td></tr>")
-    return ("<table><caption>Tracking error e = reference - force on the steady-state window</caption>"
+    return ("<table><caption>Tracking error e = reference - force, and the stimulation, on the steady-state "
+            "window</caption>"
             "<thead><tr><th>statistic</th><th>value</th><th>unit</th></tr></thead><tbody>"
             + "".join(rows) + "</tbody></table>")
 

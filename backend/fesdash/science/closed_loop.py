@@ -41,7 +41,8 @@ class TrialRun:
 
     @property
     def metrics(self) -> TrackingMetrics:
-        return compute_metrics(self.t_s, self.reference_n, self.force_n, self.window_s)
+        return compute_metrics(self.t_s, self.reference_n, self.force_n, self.window_s,
+                               stimulation=self.stimulation, ceiling=self.ceiling)
 
     @property
     def activity_percent(self) -> float:

@@ -151,13 +151,21 @@ def format_text(report: dict[str, Any]) -> str:
     lines = [f"max-voltage test: tolerated maximum {report['max_voltage_test']['tolerated_max']:g}",
              f"identified: tau {ident.get('tau')} s (paper's rule {ident.get('tau_paper_rule')} s), "
              f"IRC order {ident.get('irc', {}).get('order')}, f_max {ident.get('irc', {}).get('f_max')} N",
-             f"{'controller':<14}{'reference':<22}{'max':>8}{'mean':>8}{'mode':>8}{'std':>8}"]
+             f"{'controller':<14}{'reference':<22}{'max':>8}{'mean':>8}{'mode':>8}{'std':>8}"
+             f"{'stim std %':>12}{'activity %':>12}{'at 0':>7}{'at cap':>8}"]
     for t in report["trials"]:
         r = t["reference"]
         ref = f"{r['kind']} {r['amplitude']:g} N" + (f" / {r['period_s']:g} s" if "period_s" in r else "")
         m = t["metrics"]
         lines.append(f"{t['controller']:<14}{ref:<22}{m['max']:>8.3f}{m['mean']:>8.3f}{m['mode']:>8.3f}"
-                     f"{m['std']:>8.3f}")
+                     f"{m['std']:>8.3f}{_num(m.get('stimulation_std_percent'), 12, 1)}"
+                     f"{_num(m.get('stimulation_activity_percent'), 12, 1)}"
+                     f"{_num(m.get('stimulation_at_zero_fraction'), 7, 2)}"
+                     f"{_num(m.get('stimulation_at_ceiling_fraction'), 8, 2)}")
     for s in report["skipped"]:
         lines.append(f"skipped: {s['controller']} {s['reference']}: {s['reason']}")
     return "\n".join(lines)
+
+
+def _num(value: float | None, width: int, digits: int) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:>{width}.{digits}f}"

@@ -132,6 +132,11 @@ def run(args: argparse.Namespace) -> int:
               f"(designed from {args.design_from}; ceiling {ceiling:g})")
         print(f"steady state {m['window_s']}: max {m['max']:.3f} N, mean {m['mean']:.3f} N, "
               f"mode {m['mode']:.3f} N, std {m['std']:.3f} N, rmse {m['rmse']:.3f} N")
+        if m["stimulation_std_percent"] is not None:
+            print(f"stimulation (after the gate, % of the ceiling): std {m['stimulation_std_percent']:.1f}, "
+                  f"activity {m['stimulation_activity_percent']:.1f}, at 0 "
+                  f"{m['stimulation_at_zero_fraction']:.2f}, at the ceiling "
+                  f"{m['stimulation_at_ceiling_fraction']:.2f} of the window")
         if m["overshoot"] is not None:
             print(f"overshoot {m['overshoot']:.2f} %, rise {m['rise_time_s']} s, "
                   f"settling {m['settling_time_s']} s")

@@ -6,7 +6,8 @@ gate's ceiling whenever it changes, so that it saturates at what the gate lets t
 up against it (DESIGN.md section 3). The run lasts ``round(duration_s / h) + 1`` ticks, one record per tick
 at ``t = k h`` with the force measured at that tick, exactly as ``science.closed_loop.simulate_trial``
 records an offline trial, so that station and simulation figures compare like for like. At the end,
-``compute_metrics`` on ``steady_state_window`` (MATH.md section 4).
+``compute_metrics`` on ``steady_state_window`` (MATH.md section 4), with the stimulation the gate let through
+at each tick (``applied_last`` of the next tick) and the gate's ceiling for the smoothness figures.
 
 The controller's parameters come from the caller: the design procedure (``design_controller``, the tuner)
 runs in the web process's worker pool, never in the control process; with ``parameters=None`` the
@@ -49,12 +50,17 @@ class TrackingRun(Procedure):
         self._t = np.empty(self.n_ticks)
         self._r = np.empty(self.n_ticks)
         self._y = np.empty(self.n_ticks)
+        # what the gate wrote at tick k, learnt at tick k + 1 (NaN until then), and its ceiling at tick k
+        self._s = np.full(self.n_ticks, np.nan)
+        self._c = np.empty(self.n_ticks)
         self._last_force = 0.0
 
     def on_step(self, t_s: float, force_n: float, applied_last: float, ceiling: float) -> Step:
         if ceiling != self._ceiling:
             self._ceiling = ceiling
             self.controller.set_ceiling(ceiling)
+        if self._n > 0:
+            self._s[self._n - 1] = applied_last
         if self._n >= self.n_ticks:
             self.finish(self._result(self._n), "The tracking trial is complete.")
             return Step(None)
@@ -64,6 +70,7 @@ class TrackingRun(Procedure):
         command = self.controller.step(t, self._last_force, applied_last)
         r = self.reference.value(t)
         self._t[self._n], self._r[self._n], self._y[self._n] = t, r, self._last_force
+        self._c[self._n] = self._ceiling
         self._n += 1
         return Step(command, r, self.controller.observer_state)
 
@@ -78,7 +85,8 @@ class TrackingRun(Procedure):
             end = (n - 1) * self.period_s
             window = steady_state_window(self.reference, min(self.duration_s, end) or self.period_s)
             try:
-                metrics = compute_metrics(self._t[:n], self._r[:n], self._y[:n], window)
+                metrics = compute_metrics(self._t[:n], self._r[:n], self._y[:n], window,
+                                          stimulation=self._s[:n], ceiling=self._c[:n])
                 result["metrics"] = metrics.to_json()
             except ValueError as exc:  # e.g. stopped before the steady-state window began
                 result["metrics_unavailable"] = str(exc)
