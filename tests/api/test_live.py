@@ -111,7 +111,7 @@ def test_live_stream_of_a_real_trial_has_every_sequence_number_in_order(station_
         assert ws.receive_json()["type"] == "hello"
         r = c.post(f"/api/sessions/{sid}/max-voltage-test", json={"start": 50, "step": 20,
                                                                    "step_duration_s": 0.5})
-        trial_id = str(r.json()["trial_id"])
+        trial_id = r.json()["trial_id"]   # an int everywhere, in the samples too
         seqs, kinds = [], []
         for _ in range(10_000):  # bounded: the trial is a few hundred ticks
             msg = ws.receive_json()

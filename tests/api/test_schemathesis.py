@@ -14,7 +14,8 @@ pytestmark = pytest.mark.slow
 ANONYMOUS = {("GET", "/api/health"), ("POST", "/api/auth/login"), ("GET", "/api/auth/setup"),
              ("POST", "/api/auth/setup"), ("POST", "/api/estop")}
 #: Revoking tokens is tested in test_auth; here it would revoke the run's own token.
-SKIPPED = {("DELETE", "/api/auth/tokens/{token_id}")}
+#: A new password revokes the user's tokens (test_hardening_auth), the run's own among them.
+SKIPPED = {("DELETE", "/api/auth/tokens/{token_id}"), ("PATCH", "/api/users/{user_id}")}
 EXAMPLES = 12
 
 

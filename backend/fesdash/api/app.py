@@ -109,7 +109,8 @@ def create_app(settings: Settings | None = None, *, station_factory: StationFact
     # A body larger than FESDASH_MAX_BODY_BYTES is refused with 413 while it streams in, before anything
     # parses it (Starlette's limit, inside the e-stop's path: an e-stop with any body still stops).
     app.add_middleware(RequestBodyLimitMiddleware, max_body_size=settings.max_body_bytes)
-    # Added after, so outside it: POST /api/estop is answered before anything else of the app runs.
+    # Added after, so outside it: POST /api/estop is answered before anything else of the app runs (only
+    # the security headers, added next, wrap it: they add headers to the answer and read nothing).
     app.add_middleware(EstopFastPath)
     # Outside even that, so that every response carries them (it only adds headers to the response's
     # start message: nothing is buffered or parsed).

@@ -4,7 +4,8 @@ import { api, setCsrfToken } from "../api.js";
 import { field, h, message, withButton } from "../dom.js";
 import { showBanner } from "../station.js";
 
-const MIN_PASSWORD = 8;
+// The server's rule (api/auth/passwords.py): at least 12 characters, not a common password.
+const MIN_PASSWORD = 12;
 
 export async function render(main, params, ctx) {
   const username = h("input", { name: "username", autocomplete: "username", required: true,
@@ -24,7 +25,7 @@ export async function render(main, params, ctx) {
     h("p", {}, "No user exists yet. Create the first administrator; they can then add clinicians."),
     tokenField,
     field("User name", username, "Letters, digits and _ . @ -"),
-    field("Password", password, `At least ${MIN_PASSWORD} characters.`),
+    field("Password", password, `At least ${MIN_PASSWORD} characters, not a common password.`),
     field("Repeat the password", repeat),
     submit, msg);
   form.addEventListener("submit", (ev) => {

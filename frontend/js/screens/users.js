@@ -9,14 +9,14 @@ export async function render(main, params, ctx) {
   const box = h("div", { id: "user-list" });
   const msg = h("p", { class: "msg" });
   const username = h("input", { name: "username", required: true, autocomplete: "off" });
-  const password = h("input", { name: "password", type: "password", required: true, minlength: 8,
+  const password = h("input", { name: "password", type: "password", required: true, minlength: 12,
     autocomplete: "new-password" });
   const role = h("select", { name: "role" }, h("option", { value: "clinician" }, "clinician"),
     h("option", { value: "admin" }, "admin"));
   const submit = h("button", { type: "submit", class: "btn btn-primary" }, "Create user");
   const form = h("form", { class: "card", "aria-label": "New user" }, h("h2", {}, "New user"),
     h("div", { class: "grid-3" }, field("User name", username), field("Password", password,
-      "At least 8 characters."), field("Role", role)), submit);
+      "At least 12 characters, not a common password."), field("Role", role)), submit);
   form.addEventListener("submit", (ev) => {
     ev.preventDefault();
     withButton(submit, msg, async () => {
