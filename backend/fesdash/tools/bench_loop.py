@@ -268,11 +268,12 @@ class _Station:
         self._cli("db", "upgrade")
         self._cli("user", "create", BENCH_USER[0], "--role", "admin", "--password-stdin",
                   stdin=BENCH_USER[1] + "\n")
-        for attempt in range(3):   # a loaded machine can keep the control process from answering in time
+        for attempt in range(5):   # a loaded machine can keep the control process from answering in time
             if self._serve(attempt):
                 break
         else:
-            raise RuntimeError(f"no control process after 3 starts:\n{self._log_tail()}")
+            self.stop()
+            raise RuntimeError(f"no control process after 5 starts:\n{self._log_tail()}")
         self.client = _login(self.base)
         r = self.client.post("/api/participants", json={"code": "LOAD-1"})
         r.raise_for_status()
@@ -720,10 +721,12 @@ def run_load(args: argparse.Namespace) -> dict:
     machine_before = machine()
     stations: dict[str, _Station] = {}
     try:
+        # every station up before the load and before any measurement: the control process imports for
+        # seconds at normal priority, and the web process gives it 10 s to answer
+        for i, (label, src) in enumerate(arms):
+            stations[label] = _Station(root, label, src, host=f"127.0.0.{i + 1}")
+            stations[label].start()
         with _Load(root, browser=not args.no_browser, busy=args.busy) as load:
-            for i, (label, src) in enumerate(arms):   # all up first: none starts during a measurement
-                stations[label] = _Station(root, label, src, host=f"127.0.0.{i + 1}")
-                stations[label].start()
             time.sleep(2.0)
             load.neighbours.own = _control_pids()
             for i, device in enumerate(plan):
