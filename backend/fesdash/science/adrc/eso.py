@@ -10,8 +10,9 @@ puts the three continuous poles at ``-wo``; forward Euler puts them at ``1 - wo 
 line only. *Model-assisted* (optional): the bracketed nominal LAD terms of paper eq. 8 are in the z2 line,
 so ``z3`` estimates only what the model does not explain; otherwise ``z3`` carries them too.
 
-The input ``u_eso`` is the caller's business: the hybrid ADRC feeds the force command the gate applied,
-delayed by tau ("Time Delay 2" of paper Fig. 6), so that input and delayed output are in step.
+The input ``u_eso`` is the caller's business: the hybrid ADRC feeds its force command, delayed by tau
+("Time Delay 2" of paper Fig. 6) so that input and delayed output are in step, and says which command
+(its own, or what the gate applied) in ``controllers.hybrid_adrc``.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ what the gate lets through instead of winding up against it (DESIGN.md section 3
 
 The hybrid controllers work in the force domain (paper Fig. 6): their command is a force ``w``, the inverse
 IRC turns it into stimulation, and the applied stimulation is turned back into force through the IRC for
-the observer and the anti-windup. ``ForceDomain`` holds that conversion and the saturation.
+the observer (when the gate did not raise it; see ``hybrid_adrc``) and the anti-windup. ``ForceDomain``
+holds that conversion and the saturation.
 """
 
 from __future__ import annotations

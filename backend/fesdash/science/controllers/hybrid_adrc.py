@@ -2,11 +2,19 @@
 
 Structure, per tick:
 
-1. The force the gate applied last tick, ``f(applied_last)``, goes into the delay line of "Time Delay 2":
-   the ESO is fed the force command of ``d = round(tau / h)`` ticks ago, in step with the delayed output
-   (the plant ``x(k+1) = Phi x(k) + Gamma w(k - d)``). Without the delayed input the ESO gets the newest
-   applied command, as a plain ADRC would. Feeding the *applied* value (not the controller's wish) keeps the
-   observer from winding up against a clamp of the safety gate (DESIGN.md section 3).
+1. The force command of the last tick goes into the delay line of "Time Delay 2": the ESO is fed the force
+   command of ``d = round(tau / h)`` ticks ago, in step with the delayed output (the plant
+   ``x(k+1) = Phi x(k) + Gamma w(k - d)``). Without the delayed input the ESO gets the newest command, as a
+   plain ADRC would. *Which* command (issue 12): the controller's own, saturated to ``[0, f(ceiling)]``,
+   when the gate raised the stimulation last tick; what the gate applied, ``f(applied_last)``, otherwise.
+   Only the gate's slew limit can cut a rise (the controller already saturates at the ceiling it is told),
+   and that cut must reach ``z3`` as disturbance: the limit clips rises only, so a command with tick-to-tick
+   jitter comes out lower on average, and an ESO told the clipped value "explains" the shortfall as input,
+   ``z3`` never sees it, and the loop keeps a steady error ``b0 / k01`` times the mean shortfall (the
+   state feedback is the only correction left: ``E[w] - E[u_eso] = k01 (r - E[y]) / b0`` in a steady
+   state of the linear ESO). Any other cut (the gate held or lowered the stimulation: a ramp-down, an
+   e-stop, a ceiling the controller has not been told yet) is fed as applied, so that the observer does not
+   wind up against a clamp it does not know about (DESIGN.md section 3).
 2. ESO update with the measured force (``fesdash.science.adrc.eso``; ``fal`` or linear, optionally
    model-assisted).
 3. The target: the TD's ``(v1, v2)`` following the reference (paper eq. 12), or the reference's own
@@ -99,18 +107,23 @@ class AdrcController:
         self._dff = bool(p["derivative_feedforward"])
         self._ma = bool(p["model_assisted"])
         self._a0, self._a1 = float(lad.a0), float(lad.a1)
+        self._w_last = 0.0          # the saturated force command of the last tick
+        self._applied_prev = 0.0    # what the gate applied the tick before that
         self._ready = True
 
     def step(self, t_s: float, measured_n: float, applied_last: float) -> float:
-        w_applied = self.fd.to_force(applied_last)
+        # the ESO's input (module docstring, step 1): a rise can only have been cut by the slew limit, whose
+        # cut is disturbance; anything else the gate did is the truth
+        w_in = self._w_last if applied_last > self._applied_prev else self.fd.to_force(applied_last)
+        self._applied_prev = applied_last
         line = self._line
         if line:
             i = self._li
             u_eso = line[i]
-            line[i] = w_applied
+            line[i] = w_in
             self._li = i + 1 if i + 1 < len(line) else 0
         else:
-            u_eso = w_applied
+            u_eso = w_in
         eso = self.eso
         z1, z2, z3 = eso.step(measured_n, u_eso)
         tt = t_s + self._preview_s
@@ -125,7 +138,9 @@ class AdrcController:
                 v2 = a_ff = 0.0
         model_terms = self._a0 * z1 + self._a1 * z2 if self._ma else 0.0
         w = self.nlsef.control(v1 - z1, v2 - z2, z3, a_ff, model_terms)
-        return self.fd.to_stimulation(w)[1]
+        w_sat, u_stim = self.fd.to_stimulation(w)
+        self._w_last = w_sat
+        return u_stim
 
 
 def _validate(name: str, p: dict[str, Any]) -> dict[str, Any]:

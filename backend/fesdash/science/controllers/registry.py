@@ -16,10 +16,12 @@ from fesdash.science.controllers.pid import PidController
 
 #: The project's default hybrid ADRC (what the benchmark shows to work; ``design_controller`` tunes
 #: ``wc``, ``wo`` and ``td_r`` for each identified model, these are the tuner's values for the paper
-#: participant through the station gate's default slew limit, 400 %/s): the paper's structure (TD, ESO
-#: with Time Delay 2, state feedback, inverse IRC) with a linear, bandwidth-parametrised ESO and feedback,
-#: and both options beyond the paper switched on (reference-derivative feedforward from the TD, preview
-#: by tau).
+#: participant through the station gate's default slew limit, 400 %/s, found before issue 12 told the ESO
+#: the controller's own command on the gate's rises; the tuner now gives td_r 3737, wo 11.51, wc 4.13,
+#: robust cost 0.282 N against 0.288 N for these, docs/benchmarks.md "Steady bias"): the paper's structure
+#: (TD, ESO with Time Delay 2, state feedback, inverse IRC) with a linear, bandwidth-parametrised ESO and
+#: feedback, and both options beyond the paper switched on (reference-derivative feedforward from the TD,
+#: preview by tau).
 HYBRID_ADRC: dict[str, Any] = {
     "td": True, "td_r": 1522.0, "eso": "linear", "wo": 11.63, "nlsef": "linear", "wc": 3.97,
     "delayed_input": True, "model_assisted": False, "derivative_feedforward": True, "preview": True,
