@@ -601,8 +601,28 @@ def _run_session(st: _Station, device: str, load: _Load, tracking_s: float) -> d
             break
         if time.monotonic() > deadline:
             out["fault"] = f"station not ready: {status.get('input_problem') or status.get('state')}"
-            return out
+            break
         time.sleep(0.1)
+    if out["fault"] is None:
+        _procedures(st, sid, device, status, tracking_s, out)
+    deadline = time.monotonic() + 10
+    while _station_status(c).get("state") not in ("idle", "fault", "estop") and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if _station_status(c).get("state") in ("fault", "estop"):
+        c.post("/api/estop/release")
+    c.post(f"/api/sessions/{sid}/close")
+    t_end = time.perf_counter()
+    gaps = st.sensor_gaps(t_begin, t_end)
+    out["emulated_sensor_late_writes"] = len(gaps)
+    out["emulated_sensor_longest_gap_ms"] = round(max(gaps), 1) if gaps else None
+    out["realtime_neighbours"] = load.neighbours.during(t_begin, t_end)
+    out["seconds"] = round(t_end - t_begin, 1)
+    return out
+
+
+def _procedures(st: _Station, sid: int, device: str, status: dict, tracking_s: float, out: dict) -> None:
+    """The max-voltage test, then (with a model given to the session) the tracking trial."""
+    c = st.client
     time.sleep(1.0)  # the live screen is up and streaming before anything is stimulated
     c.post(f"/api/sessions/{sid}/tare").raise_for_status()
     device_max = float(status["limits"]["device_max"])
@@ -631,19 +651,6 @@ def _run_session(st: _Station, device: str, load: _Load, tracking_s: float) -> d
         out["skipped"] = f"max-voltage test {mvt['status']}: {mvt.get('reason')}"
     out["fault"] = status.get("fault_reason")
     out["realtime"] = (status.get("loop") or {}).get("realtime")
-    deadline = time.monotonic() + 10
-    while _station_status(c).get("state") not in ("idle", "fault", "estop") and time.monotonic() < deadline:
-        time.sleep(0.1)
-    if _station_status(c).get("state") in ("fault", "estop"):
-        c.post("/api/estop/release")
-    c.post(f"/api/sessions/{sid}/close")
-    t_end = time.perf_counter()
-    gaps = st.sensor_gaps(t_begin, t_end)
-    out["emulated_sensor_late_writes"] = len(gaps)
-    out["emulated_sensor_longest_gap_ms"] = round(max(gaps), 1) if gaps else None
-    out["realtime_neighbours"] = load.neighbours.during(t_begin, t_end)
-    out["seconds"] = round(t_end - t_begin, 1)
-    return out
 
 
 def _git_tree(rev: str, root: Path) -> Path:
