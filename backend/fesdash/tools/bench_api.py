@@ -21,6 +21,7 @@ import contextlib
 import json
 import multiprocessing
 import os
+import secrets
 import shutil
 import socket
 import statistics
@@ -118,8 +119,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     database_url = f"sqlite:///{root / 'fesdash.sqlite3'}"
     env["FESDASH_DATABASE_URL"] = database_url
     subprocess.run([exe, "db", "upgrade"], env=env, check=True, capture_output=True)
+    password = secrets.token_urlsafe(18)  # drawn: a made-up one could be refused as too common
     subprocess.run([exe, "user", "create", "bench", "--role", "admin", "--password-stdin"], env=env,
-                   input="bench-password\n", text=True, check=True, capture_output=True)
+                   input=password + "\n", text=True, check=True, capture_output=True)
     long_trial = _seed(database_url, args.trials, args.export_minutes)
     log = open(root / "serve.log", "w")  # noqa: SIM115 - closed in finally
     proc = subprocess.Popen([exe, "serve", "--port", str(port)], env=env, stdout=log,
@@ -137,7 +139,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             if time.monotonic() > deadline or proc.poll() is not None:
                 raise RuntimeError(f"server did not start: {(root / 'serve.log').read_text()[-2000:]}")
             time.sleep(0.2)
-        r = client.post("/api/auth/login", json={"username": "bench", "password": "bench-password"})
+        r = client.post("/api/auth/login", json={"username": "bench", "password": password})
         client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
         token = client.post("/api/auth/tokens", json={"name": "bench"}).json()["token"]
         api = httpx.Client(base_url=base, timeout=30, headers={"Authorization": f"Bearer {token}"})
@@ -279,6 +281,8 @@ UPLOAD_PATH = "/api/auth/login"
 #: Waits in the e-stop cycle; generous because on today's code every logged-in request waits for the
 #: flooded thread pool (seconds to minutes).
 STEP_TIMEOUT_S = 600.0
+#: Events after which a started trial will not stimulate any more.
+TRIAL_ENDS = ("procedure_refused", "procedure_aborted", "procedure_finished")
 #: From "every log-in in flight" to the e-stop: time for them to reach the server and fill its pool.
 SETTLE_S = 1.0
 METHOD = ("upper bound of send -> latched, on CLOCK_MONOTONIC: min(answer received + the control "
@@ -286,8 +290,9 @@ METHOD = ("upper bound of send -> latched, on CLOCK_MONOTONIC: min(answer receiv
 CYCLE = ("each e-stop on a fresh stimulating state: max-voltage test started by the clinician, stimulation "
          "seen in its samples; loaded: every log-in put in flight 1 s before the e-stop, no new one from "
          "the e-stop until the next cycle; latch seen, release by the clinician")
-CLINICIAN = ("bench-clinician", "bench-clinician-password")
-FLOOD_USER = ("bench-flood", "bench-flood-password")
+#: Passwords are drawn for each run: a made-up one could be refused as too common by ``user create``.
+CLINICIAN_NAME = "bench-clinician"
+FLOOD_NAME = "bench-flood"
 
 
 def _machine() -> dict[str, Any]:
@@ -387,9 +392,19 @@ class _Live:
         with self._cond:
             return len(self.events)
 
-    def wait_stimulating(self, trial_id: str, timeout_s: float) -> bool:
+    def trial_end(self, trial_id: str) -> dict | None:
+        """The event that ended (or refused) the trial, if one has arrived."""
         with self._cond:
-            return self._cond.wait_for(lambda: trial_id in self._stimulating, timeout_s)
+            return next((e for _, e in self.events if e.get("kind") in TRIAL_ENDS
+                         and str(e.get("trial_id")) == trial_id), None)
+
+    def wait_stimulating(self, trial_id: str, timeout_s: float) -> dict | bool:
+        """True once the trial's samples show stimulation; its end event if it ended (or was refused)
+        without; False on timeout."""
+        with self._cond:
+            self._cond.wait_for(lambda: trial_id in self._stimulating or self.trial_end(trial_id) is not None,
+                                timeout_s)
+            return True if trial_id in self._stimulating else (self.trial_end(trial_id) or False)
 
     def wait_event(self, kind: str, since: int, timeout_s: float) -> tuple[float, dict] | None:
         def find() -> tuple[float, dict] | None:
@@ -405,17 +420,18 @@ class _Live:
         self._thread.join(5)
 
 
-def _flood_process(base: str, logins: int, upload_bytes: int, conn: Any) -> None:
+def _flood_process(base: str, logins: int, upload_bytes: int, password: str, conn: Any) -> None:
     """The load, in a process of its own so that its work does not delay the bench's clock readings:
-    ``logins`` log-ins in flight while it runs, and one upload of ``upload_bytes`` from the first
+    ``logins`` log-ins in flight while it runs (every ``RIGHT_PASSWORD_EVERY``-th as ``FLOOD_NAME`` with
+    its ``password``), and one upload of ``upload_bytes`` from the first
     ``resume`` on. Messages from the parent: ``"resume"`` (answered ``("ready", in flight)`` once every
     log-in is in flight), ``"pause"`` (no new log-in; those in flight go on; answered ``("paused", in
     flight)``), ``"stop"`` (answered with the counts)."""
-    conn.send(asyncio.run(_flood(base, logins, upload_bytes, conn)))
+    conn.send(asyncio.run(_flood(base, logins, upload_bytes, password, conn)))
     conn.close()
 
 
-async def _flood(base: str, logins: int, upload_bytes: int, conn: Any) -> dict[str, Any]:
+async def _flood(base: str, logins: int, upload_bytes: int, password: str, conn: Any) -> dict[str, Any]:
     import httpx
 
     loop = asyncio.get_running_loop()
@@ -468,7 +484,7 @@ async def _flood(base: str, logins: int, upload_bytes: int, conn: Any) -> dict[s
                     return
                 k += 1
                 if k % RIGHT_PASSWORD_EVERY == 0:
-                    body = {"username": FLOOD_USER[0], "password": FLOOD_USER[1]}
+                    body = {"username": FLOOD_NAME, "password": password}
                 else:
                     body = {"username": f"flood-{worker}-{k}", "password": "not-the-password"}
                 in_flight += 1
@@ -537,10 +553,10 @@ async def _flood(base: str, logins: int, upload_bytes: int, conn: Any) -> dict[s
 class _Flood:
     """The bench's end of ``_flood_process``."""
 
-    def __init__(self, base: str, logins: int, upload_bytes: int) -> None:
+    def __init__(self, base: str, logins: int, upload_bytes: int, password: str) -> None:
         ctx = multiprocessing.get_context("spawn")
         self._conn, there = ctx.Pipe()
-        self._proc = ctx.Process(target=_flood_process, args=(base, logins, upload_bytes, there),
+        self._proc = ctx.Process(target=_flood_process, args=(base, logins, upload_bytes, password, there),
                                  name="bench-flood", daemon=True)
         self._proc.start()
         there.close()
@@ -589,16 +605,63 @@ def _summary(values_ms: list[float]) -> dict[str, Any]:
             "max": round(max(values_ms), 2), "n": len(values_ms)}
 
 
-def _retrying(fn: Any, what: str, deadline_s: float = STEP_TIMEOUT_S) -> Any:
-    """``fn()`` until it answers 2xx; a 409 (not now: still ramping down, a fault clearing) is retried."""
+def _retrying(fn: Any, what: str, refused: Counter[str], deadline_s: float = STEP_TIMEOUT_S) -> Any:
+    """``fn()`` until it answers 2xx. A 409 (not now: still ramping down), a 429/503 (busy) or a 5xx (a
+    server overwhelmed by the flood) is counted in ``refused`` and tried again: the bench measures the
+    e-stop, and the preparation of its next state may take as long as the loaded server needs."""
     deadline = time.monotonic() + deadline_s
     while True:
         r = fn()
         if r.status_code < 300:
             return r
-        if r.status_code != 409 or time.monotonic() > deadline:
+        refused[f"{what}: {r.status_code}"] += 1
+        if not (r.status_code in (409, 429) or r.status_code >= 500) or time.monotonic() > deadline:
             raise RuntimeError(f"{what}: HTTP {r.status_code} {r.text[:300]}")
-        time.sleep(0.1)
+        time.sleep(0.2)
+
+
+def _clear_fault(clinician: Any, refused: Counter[str]) -> None:
+    """If the station is in fault (a late tick on a loaded machine, say), count it by its reason and
+    clear it as the clinician: the bench goes on, and the report says how often that happened."""
+    runtime = clinician.get("/api/runtime").json()
+    if runtime.get("state") != "fault" or not runtime.get("running"):
+        return
+    reason = (runtime.get("station") or {}).get("fault_reason") or "?"
+    refused[f"fault cleared: {reason[:160]}"] += 1
+    r = clinician.post("/api/runtime/clear-fault")
+    if r.status_code in (404, 405):  # older servers: the release clears a fault whose cause is gone
+        clinician.post("/api/estop/release")
+
+
+def _release(clinician: Any, refused: Counter[str]) -> None:
+    """Release the latch as the clinician; a busy server is asked again, and a 409 with nothing latched
+    (a fault instead: cleared before the next start) ends it."""
+    deadline = time.monotonic() + STEP_TIMEOUT_S
+    while True:
+        r = clinician.post("/api/estop/release")
+        if r.status_code < 300:
+            return
+        refused[f"release: {r.status_code}"] += 1
+        if r.status_code == 409:
+            if clinician.get("/api/runtime").json().get("state") != "estop":
+                return
+        elif not (r.status_code == 429 or r.status_code >= 500):
+            raise RuntimeError(f"release: HTTP {r.status_code} {r.text[:300]}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"release: not done within {STEP_TIMEOUT_S:g} s: {dict(refused)}")
+        time.sleep(0.2)
+
+
+def _wait_station(clinician: Any, timeout_s: float = 60.0) -> None:
+    """Until the dashboard reports its control process running; refuses to measure without one."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        runtime = clinician.get("/api/runtime").json()
+        if runtime.get("running"):
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the dashboard's control process is not running: {runtime.get('error')}")
+        time.sleep(0.5)
 
 
 def _estop_cycle(clinician: Any, estop: Any, live: _Live, sid: int, label: str,
@@ -614,17 +677,43 @@ def _estop_cycle(clinician: Any, estop: Any, live: _Live, sid: int, label: str,
     release and the restart, which wait in the same thread pool as the log-ins, are not queued behind
     a fresh flood each time (on today's code that made one cycle take 8 minutes)."""
     t_prepare = time.perf_counter()
-    r = _retrying(lambda: clinician.post(f"/api/sessions/{sid}/max-voltage-test", json={
-        "start": 10, "step": 1, "step_duration_s": 60, "ceiling": 30}), "start the max-voltage test")
-    trial_id = str(r.json()["trial_id"])
-    if not live.wait_stimulating(trial_id, STEP_TIMEOUT_S):
-        raise RuntimeError(f"trial {trial_id} never stimulated ({live.error or 'no samples'})")
-    prepared_s = time.perf_counter() - t_prepare
+    refused: Counter[str] = Counter()
+    deadline = time.monotonic() + STEP_TIMEOUT_S
     in_flight = None
-    if flood is not None:
-        flood.resume()
-        time.sleep(SETTLE_S)
-        flood.pause()
+    while True:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"no stimulating state within {STEP_TIMEOUT_S:g} s: {dict(refused)}")
+        r = clinician.post(f"/api/sessions/{sid}/max-voltage-test", json={
+            "start": 10, "step": 1, "step_duration_s": 60, "ceiling": 30})
+        if r.status_code >= 300:
+            refused[f"start: {r.status_code}"] += 1
+            if r.status_code == 409:
+                _clear_fault(clinician, refused)
+            elif not (r.status_code == 429 or r.status_code >= 500):
+                raise RuntimeError(f"start: HTTP {r.status_code} {r.text[:300]}")
+            time.sleep(0.2)
+            continue
+        trial_id = str(r.json()["trial_id"])
+        got = live.wait_stimulating(trial_id, max(1.0, deadline - time.monotonic()))
+        if got is False:
+            raise RuntimeError(f"trial {trial_id} never stimulated ({live.error or 'no samples'})")
+        if got is not True:
+            # Accepted, then refused or ended by the station (the start reached it after its deadline,
+            # a fault): start again.
+            refused[f"start: {got.get('kind')}"] += 1
+            continue
+        if flood is not None:
+            flood.resume()
+            time.sleep(SETTLE_S)
+            flood.pause()
+        if live.trial_end(trial_id) is None:
+            break
+        # It stopped during the settling (a fault from a late tick on a loaded machine): not the
+        # state to measure an e-stop on.
+        refused["start: trial ended before the e-stop"] += 1
+        if flood is not None:
+            flood.paused()
+    prepared_s = time.perf_counter() - t_prepare
     mark = live.mark()
     sent = time.perf_counter()
     try:
@@ -649,9 +738,12 @@ def _estop_cycle(clinician: Any, estop: Any, live: _Live, sid: int, label: str,
             if answered is not None:
                 bounds.append(answered - sent + event["latency_s"])
         row["latency_ms"] = round(min(bounds) * 1e3, 3)
+    end = live.trial_end(trial_id)
+    row["trial_end"] = None if end is None else {"kind": end.get("kind"), "reason": end.get("reason")}
     t_release = time.perf_counter()
-    _retrying(lambda: clinician.post("/api/estop/release"), "release the e-stop")
+    _release(clinician, refused)
     row["release_s"] = round(time.perf_counter() - t_release, 3)
+    row["preparation_refused"] = dict(refused)
     return row
 
 
@@ -680,25 +772,30 @@ def run_flood(args: argparse.Namespace) -> dict[str, Any]:
     upload_bytes = int(args.upload_mb * 1_000_000)
     machine = _machine()
     root = Path(tempfile.mkdtemp(prefix="fesdash-bench-flood-"))
-    users = [(*CLINICIAN, "clinician"), (*FLOOD_USER, "clinician")]
+    clinician_password, flood_password = secrets.token_urlsafe(18), secrets.token_urlsafe(18)
+    users = [(CLINICIAN_NAME, clinician_password, "clinician"), (FLOOD_NAME, flood_password, "clinician")]
     started = time.perf_counter()
     try:
         with _dashboard(root, users) as (base, _proc):
             clinician = httpx.Client(base_url=base, timeout=STEP_TIMEOUT_S)
             estop = httpx.Client(base_url=base, timeout=STEP_TIMEOUT_S)  # no credentials, as a stop has
-            r = clinician.post("/api/auth/login", json={"username": CLINICIAN[0], "password": CLINICIAN[1]})
+            r = clinician.post("/api/auth/login", json={"username": CLINICIAN_NAME,
+                                                        "password": clinician_password})
             r.raise_for_status()
             clinician.headers["X-CSRF-Token"] = r.json()["csrf_token"]
-            pid = clinician.post("/api/participants", json={"code": "BENCH-FLOOD"}).json()["id"]
-            r = clinician.post("/api/sessions", json={"participant_id": pid, "device": "virtual",
-                                                      "virtual_participant": "paper"})
-            r.raise_for_status()
-            sid = r.json()["id"]
+            setup: Counter[str] = Counter()
+            _wait_station(clinician)
+            pid = _retrying(lambda: clinician.post("/api/participants", json={"code": "BENCH-FLOOD"}),
+                            "participant", setup).json()["id"]
+            # 503 while the control process is still starting on a busy machine: tried again
+            sid = _retrying(lambda: clinician.post("/api/sessions", json={
+                "participant_id": pid, "device": "virtual", "virtual_participant": "paper"}),
+                "session", setup).json()["id"]
             cookie = "; ".join(f"{k}={v}" for k, v in clinician.cookies.items())
             live = _Live(base.replace("http", "ws", 1) + f"/api/sessions/{sid}/live", cookie)
             try:
                 quiet = [_estop_cycle(clinician, estop, live, sid, f"quiet-{i}") for i in range(args.estops)]
-                flood = _Flood(base, args.logins, upload_bytes)
+                flood = _Flood(base, args.logins, upload_bytes, flood_password)
                 try:
                     t_loaded = time.perf_counter()
                     loaded = [_estop_cycle(clinician, estop, live, sid, f"loaded-{i}", flood)
@@ -724,6 +821,9 @@ def run_flood(args: argparse.Namespace) -> dict[str, Any]:
            "loaded_max_ms": complete and q_load["max"] <= FLOOD_GOALS["loaded_max_ms"]}
     machine["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
     in_flight = [row["logins_in_flight"] for row in loaded if row["logins_in_flight"] is not None]
+    refused: Counter[str] = Counter()
+    for row in quiet + loaded:
+        refused.update(row["preparation_refused"])
     return {
         "benchmark": "api --flood",
         "command": "fesdash bench api --flood" + (
@@ -742,6 +842,7 @@ def run_flood(args: argparse.Namespace) -> dict[str, Any]:
         "load": {**load, "logins_in_flight_at_estop": {"min": min(in_flight, default=None),
                                                        "max": max(in_flight, default=None)},
                  "loaded_phase_s": round(loaded_s, 1)},
+        "preparation_refused": dict(sorted(refused.items())),
         "goals": FLOOD_GOALS,
         "met": met,
         "machine": machine,
@@ -777,6 +878,8 @@ def format_flood(result: dict[str, Any]) -> str:
               f"{load.get('upload', {}).get('bytes', 0) / 1e6:g} MB to {load.get('upload', {}).get('path')}: "
               f"status {load.get('upload', {}).get('status')}, error {load.get('upload', {}).get('error')}, "
               f"{load.get('upload', {}).get('seconds')} s; loaded phase {load.get('loaded_phase_s')} s",
+              f"retried or cleared while preparing the e-stops (start, release, faults): "
+              f"{result.get('preparation_refused') or 'none'}",
               f"goals under load (p99 <= {result['goals']['loaded_p99_ms']:g} ms, max <= "
               f"{result['goals']['loaded_max_ms']:g} ms): {result['met']}",
               f"machine: {m['nproc']} CPUs ({m['cpu_model']}), load average {m['load_average']} -> "
