@@ -4,7 +4,7 @@
   workers are raised as they appear, and everything goes back when the last port closes
   (``devices.serial_port.TTY_WORK``); on a fake /proc, and on this machine where the privilege is there;
 - the control process collects and freezes its garbage and locks its memory *before* it takes real-time
-  priority (``runtime.loop.tune_for_realtime``), in a process of its own.
+  priority, and leaves it before its exit (``runtime.loop.tune_for_realtime``), in a process of its own.
 
 No timing is asserted: the effect on the figures is ``fesdash bench loop --load`` (docs/benchmarks.md).
 """
@@ -161,19 +161,27 @@ def _alive(pid: int) -> bool:
     return Path(f"/proc/{pid}").exists()
 
 
-def test_the_control_process_freezes_its_garbage_and_locks_its_memory_before_real_time():
-    """In a process of its own (it pins and raises the calling process): what tune_for_realtime did."""
-    code = ("import json\n"
+def test_the_control_process_freezes_its_garbage_and_locks_its_memory_before_real_time_and_leaves_it():
+    """In a process of its own (it pins and raises the calling process): what tune_for_realtime did, and
+    that the process is back at normal scheduling for its exit."""
+    code = ("import atexit, json, os\n"
             "import fesdash.science.identification\n"
             "from fesdash.runtime.loop import tune_for_realtime\n"
+            # registered first, so it runs last: the policy the interpreter's teardown runs at
+            "atexit.register(lambda: print('exit policy', os.sched_getscheduler(0)))\n"
             "r = tune_for_realtime()\n"
             "status = open('/proc/self/status').read()\n"
             "r['VmLck_kB'] = int(status.split('VmLck:')[1].split()[0])\n"
+            "r['policy'] = os.sched_getscheduler(0)\n"
             "print(json.dumps(r, default=str))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          check=True)
-    r = json.loads(out.stdout.strip().splitlines()[-1])
+    lines = out.stdout.strip().splitlines()
+    r = json.loads(lines[-2])
     assert r["gc_frozen"] > 10_000                  # scipy and the rest are in the permanent generation
+    if r["scheduler"] == "SCHED_FIFO":
+        assert r["policy"] == os.SCHED_FIFO
+        assert lines[-1] == f"exit policy {os.SCHED_OTHER}"   # it leaves real time before its teardown
     assert "state" in r["tty_flip_work"]
     if r["mlockall"].startswith("locked"):
         assert r["VmLck_kB"] > 0

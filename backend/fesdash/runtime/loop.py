@@ -14,6 +14,7 @@ always ``k h``: exactly the deadline, on virtual and real time alike.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -174,6 +175,12 @@ def tune_for_realtime(core: int | None = None) -> dict:
     - ``mlockall``, so that the loop's pages stay in memory (no page fault that waits for the disk while a
       browser takes memory). Only where the lock cannot fail later (CAP_IPC_LOCK, or no lock limit): with
       a finite limit, ``MCL_FUTURE`` would make a later allocation fail instead.
+
+    And at exit (``atexit``: the control process is spawned, so its interpreter exits normally) the process
+    goes back to normal scheduling first: the interpreter's teardown and the kernel's freeing of its memory
+    took 30 to 36 ms of CPU without a pause, which at real-time priority on the pinned core is a late tick
+    for any other loop there (measured: a test's control process exiting faulted a station on the same
+    machine, "ran 30.3 ms late").
     """
     import gc
 
@@ -193,6 +200,7 @@ def tune_for_realtime(core: int | None = None) -> dict:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(LOOP_PRIORITY))
             achieved["scheduler"] = "SCHED_FIFO"
+            _leave_realtime_at_exit()
         except (OSError, AttributeError):
             try:
                 os.nice(-5)
@@ -216,6 +224,22 @@ def tune_for_realtime(core: int | None = None) -> dict:
 
 
 CAP_IPC_LOCK = 14
+_LEAVING_REGISTERED = False
+
+
+def _leave_realtime_at_exit() -> None:
+    global _LEAVING_REGISTERED
+    if _LEAVING_REGISTERED:
+        return
+    _LEAVING_REGISTERED = True
+    import atexit
+    atexit.register(leave_realtime)
+
+
+def leave_realtime() -> None:
+    """Back to normal scheduling (before exiting: nothing of the teardown needs the core)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def _has_capability(bit: int) -> bool:
