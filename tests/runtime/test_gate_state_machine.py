@@ -22,12 +22,15 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 
 from fesdash.devices.participants import load_participant
 from fesdash.runtime.events import StationRefused
+from fesdash.runtime.monitor import stale_after_s
 from fesdash.runtime.procedures.base import REST_HOLD_S, Procedure, Step
 from tests.runtime.conftest import PERIOD_S, Rig
 
 DEVICE_MAX = 100.0
 SLEW_STEP = DEVICE_MAX / 0.25 * PERIOD_S     # the default: whole range in 0.25 s
 RAMP_TICKS = int(round(1.0 / PERIOD_S)) + 2
+#: The first silent tick on which the newest sample is older than the input monitor's bound (6 at 100 Hz).
+STALE_TICKS = int(stale_after_s(PERIOD_S, PERIOD_S) / PERIOD_S + 1e-9) + 1
 EPS = 1e-9
 SETTLE_TICKS = int(round(REST_HOLD_S / PERIOD_S))   # every procedure first waits for the muscle to rest
 
@@ -142,7 +145,7 @@ class GateMachine(RuleBasedStateMachine):
             assert out == 0.0, self.pending_zero_reason
             self.latched = True
         self.pending_zero_reason = None
-        if self.stale_ticks >= 4 and armed_before:
+        if self.stale_ticks >= STALE_TICKS and armed_before:
             assert out == 0.0, "stale sensor"
             self.latched = True
         if self.latched:
