@@ -42,6 +42,7 @@ from fesdash.runtime.events import StationRefused
 from fesdash.runtime.process import ControlConfig, control_main
 
 COMMAND_TIMEOUT_S = 10.0
+START_TIMEOUT_S = 60.0
 _DEAD = ("The control process is not running; the station is faulted until it has been restarted.", 409)
 
 
@@ -85,7 +86,9 @@ class StationClient:
         self._alive = True
         self._receiver = threading.Thread(target=self._receive, name="fesdash-station-rx", daemon=True)
         self._receiver.start()
-        self._status = self._command(msg.GetStatus())
+        # The first answer waits for the new process to import and open its loop: seconds on a loaded
+        # station, which are start-up, not a command's latency.
+        self._status = self._command(msg.GetStatus(), timeout_s=START_TIMEOUT_S)
         return self
 
     def shutdown(self, timeout_s: float = 5.0) -> None:
