@@ -580,9 +580,20 @@ def _procedure_figures(trial: dict, seconds: float) -> dict:
             "lateness_max_ms": (loop.get("lateness_ms") or {}).get("max")}
 
 
+def _steal_ms(cpu: int) -> float:
+    """Time the hypervisor ran something else while this virtual CPU wanted to run (/proc/stat)."""
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        for line in Path("/proc/stat").read_text().splitlines():
+            if line.startswith(f"cpu{cpu} "):
+                return int(line.split()[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    return 0.0
+
+
 def _run_session(st: _Station, device: str, load: _Load, tracking_s: float) -> dict:
     c = st.client
     out: dict[str, Any] = {"device": device, "fault": None}
+    loop_cpu = (os.cpu_count() or 1) - 1      # the loop pins itself to the last core (runtime.loop)
+    steal0 = _steal_ms(loop_cpu)
     t_begin = time.perf_counter()
     body: dict[str, Any] = {"participant_id": st.participant_id, "device": device}
     if device == "virtual":
@@ -616,6 +627,7 @@ def _run_session(st: _Station, device: str, load: _Load, tracking_s: float) -> d
     out["emulated_sensor_late_writes"] = len(gaps)
     out["emulated_sensor_longest_gap_ms"] = round(max(gaps), 1) if gaps else None
     out["realtime_neighbours"] = load.neighbours.during(t_begin, t_end)
+    out["loop_core_steal_ms"] = round(_steal_ms(loop_cpu) - steal0, 1)
     out["seconds"] = round(t_end - t_begin, 1)
     return out
 
@@ -701,7 +713,8 @@ def _summary(rows: list[dict]) -> dict:
         "faults_serial": sum(1 for r in faults if r["device"] == "serial"),
         "fault_reasons": [f"{r['device']} #{r.get('session_id')}: {r['fault']} (emulated sensor's longest "
                           f"gap {r.get('emulated_sensor_longest_gap_ms')} ms, real-time neighbours "
-                          f"{r.get('realtime_neighbours')})" for r in faults],
+                          f"{r.get('realtime_neighbours')}, the loop core's steal "
+                          f"{r.get('loop_core_steal_ms')} ms)" for r in faults],
         "tracking_completed": sum(1 for r in rows if (r.get("tracking") or {}).get("status") == "completed"),
         "procedure_lateness_max_ms": {"median": round(float(np.median(lat)), 3) if lat else None,
                                       "max": round(float(max(lat)), 3) if lat else None},
