@@ -620,6 +620,43 @@ def _retrying(fn: Any, what: str, refused: Counter[str], deadline_s: float = STE
         time.sleep(0.2)
 
 
+class _Patient:
+    """The clinician's client. A request that fails in transport is sent again (up to 5 times) and
+    counted: under the flood the server closes idle keep-alive connections as they are being reused.
+    A start whose answer was lost that way is found again by ``_running_trial``."""
+
+    def __init__(self, client: Any, counts: Counter[str]) -> None:
+        self.client = client
+        self.counts = counts
+
+    def request(self, method: str, url: str, **kwargs: Any) -> Any:
+        import httpx
+
+        for attempt in range(5):
+            try:
+                return self.client.request(method, url, **kwargs)
+            except httpx.TransportError as exc:
+                if attempt == 4:
+                    raise
+                self.counts[f"{method} {url.split('/')[-1]}: {type(exc).__name__}"] += 1
+                time.sleep(0.5)
+        raise AssertionError("unreachable")
+
+    def get(self, url: str, **kwargs: Any) -> Any:
+        return self.request("GET", url, **kwargs)
+
+    def post(self, url: str, **kwargs: Any) -> Any:
+        return self.request("POST", url, **kwargs)
+
+
+def _running_trial(clinician: Any) -> str | None:
+    """The trial of the procedure the station is running, if any (not ending)."""
+    proc = ((clinician.get("/api/runtime").json().get("station") or {}).get("procedure")) or {}
+    if proc.get("trial_id") is not None and not proc.get("ending"):
+        return str(proc["trial_id"])
+    return None
+
+
 def _clear_fault(clinician: Any, refused: Counter[str]) -> None:
     """If the station is in fault (a late tick on a loaded machine, say), count it by its reason and
     clear it as the clinician: the bench goes on, and the report says how often that happened."""
@@ -685,15 +722,19 @@ def _estop_cycle(clinician: Any, estop: Any, live: _Live, sid: int, label: str,
             raise RuntimeError(f"no stimulating state within {STEP_TIMEOUT_S:g} s: {dict(refused)}")
         r = clinician.post(f"/api/sessions/{sid}/max-voltage-test", json={
             "start": 10, "step": 1, "step_duration_s": 60, "ceiling": 30})
+        adopted = None
         if r.status_code >= 300:
             refused[f"start: {r.status_code}"] += 1
             if r.status_code == 409:
-                _clear_fault(clinician, refused)
+                adopted = _running_trial(clinician)  # a start whose answer was lost (sent again)
+                if adopted is None:
+                    _clear_fault(clinician, refused)
             elif not (r.status_code == 429 or r.status_code >= 500):
                 raise RuntimeError(f"start: HTTP {r.status_code} {r.text[:300]}")
-            time.sleep(0.2)
-            continue
-        trial_id = str(r.json()["trial_id"])
+            if adopted is None:
+                time.sleep(0.2)
+                continue
+        trial_id = adopted or str(r.json()["trial_id"])
         got = live.wait_stimulating(trial_id, max(1.0, deadline - time.monotonic()))
         if got is False:
             raise RuntimeError(f"trial {trial_id} never stimulated ({live.error or 'no samples'})")
@@ -777,12 +818,16 @@ def run_flood(args: argparse.Namespace) -> dict[str, Any]:
     started = time.perf_counter()
     try:
         with _dashboard(root, users) as (base, _proc):
-            clinician = httpx.Client(base_url=base, timeout=STEP_TIMEOUT_S)
-            estop = httpx.Client(base_url=base, timeout=STEP_TIMEOUT_S)  # no credentials, as a stop has
-            r = clinician.post("/api/auth/login", json={"username": CLINICIAN_NAME,
-                                                        "password": clinician_password})
+            # Idle connections are dropped by the client before uvicorn's 5 s keep-alive timeout closes
+            # them under its feet (a reset request otherwise).
+            limits = httpx.Limits(keepalive_expiry=1.0)
+            raw = httpx.Client(base_url=base, timeout=STEP_TIMEOUT_S, limits=limits)
+            estop = httpx.Client(base_url=base, timeout=STEP_TIMEOUT_S, limits=limits)  # no credentials
+            r = raw.post("/api/auth/login", json={"username": CLINICIAN_NAME, "password": clinician_password})
             r.raise_for_status()
-            clinician.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+            raw.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+            transport_retries: Counter[str] = Counter()
+            clinician = _Patient(raw, transport_retries)
             setup: Counter[str] = Counter()
             _wait_station(clinician)
             pid = _retrying(lambda: clinician.post("/api/participants", json={"code": "BENCH-FLOOD"}),
@@ -791,7 +836,7 @@ def run_flood(args: argparse.Namespace) -> dict[str, Any]:
             sid = _retrying(lambda: clinician.post("/api/sessions", json={
                 "participant_id": pid, "device": "virtual", "virtual_participant": "paper"}),
                 "session", setup).json()["id"]
-            cookie = "; ".join(f"{k}={v}" for k, v in clinician.cookies.items())
+            cookie = "; ".join(f"{k}={v}" for k, v in raw.cookies.items())
             live = _Live(base.replace("http", "ws", 1) + f"/api/sessions/{sid}/live", cookie)
             try:
                 quiet = [_estop_cycle(clinician, estop, live, sid, f"quiet-{i}") for i in range(args.estops)]
@@ -843,6 +888,7 @@ def run_flood(args: argparse.Namespace) -> dict[str, Any]:
                                                        "max": max(in_flight, default=None)},
                  "loaded_phase_s": round(loaded_s, 1)},
         "preparation_refused": dict(sorted(refused.items())),
+        "clinician_requests_resent": dict(sorted(transport_retries.items())),
         "goals": FLOOD_GOALS,
         "met": met,
         "machine": machine,
