@@ -13,7 +13,7 @@ from tests.e2e.conftest import Server, shot
 #: at speed 0 a level lasts a fraction of a second of wall time). The test presses the stop button once
 #: the intensity has reached ``stop_at``; fine steps make the result land close to it whatever the delay.
 #: The session's stimulation-time limit is raised to allow it.
-MVT = {"start": 70, "step": 1, "step_duration_s": 60}
+MVT = {"start": 70, "step": 1, "step_duration_s": 50}   # 31 levels, 1550 s: within the 1800 s bound
 #: For sessions prepared through the API: 80, 90, 100 held 2 s; the virtual participant stops by itself
 #: above its tolerance of 90.
 MVT_QUICK = {"start": 80, "step": 10, "step_duration_s": 2}
