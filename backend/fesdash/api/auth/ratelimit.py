@@ -14,7 +14,7 @@ password check (``cancel``).
 
 A right password forgives that pair's own failures (the user's typos), not other addresses' failures on the
 account. Names are compared lower-cased, as the store does. In memory: one web process per station
-(DESIGN.md section 2); both maps are bounded (least recently active keys are dropped first).
+(README, "Settings"); both maps are bounded (least recently active keys are dropped first).
 """
 
 from __future__ import annotations

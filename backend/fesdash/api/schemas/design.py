@@ -10,7 +10,7 @@ from .sessions import ControllerIn
 
 class _ModelSource(Body):
     session_id: BodyId | None = Field(default=None, description="use this session's identified model")
-    model: JsonObject | None = Field(default=None, description="or a model JSON (DESIGN.md section 5)")
+    model: JsonObject | None = Field(default=None, description="or a model JSON")
 
     @model_validator(mode="after")
     def _one_source(self) -> _ModelSource:

@@ -6,7 +6,7 @@ gate's ceiling whenever it changes, so that it saturates at what the gate lets t
 up against it (DESIGN.md section 3). The run lasts ``round(duration_s / h) + 1`` ticks, one record per tick
 at ``t = k h`` with the force measured at that tick, exactly as ``science.closed_loop.simulate_trial``
 records an offline trial, so that station and simulation figures compare like for like. At the end,
-``compute_metrics`` on ``steady_state_window`` (MATH.md section 4), with the stimulation the gate let through
+``compute_metrics`` on ``steady_state_window``, with the stimulation the gate let through
 at each tick (``applied_last`` of the next tick) and the gate's ceiling for the smoothness figures.
 
 The controller's parameters come from the caller: the design procedure (``design_controller``, the tuner)

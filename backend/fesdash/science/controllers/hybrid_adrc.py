@@ -14,7 +14,7 @@ Structure, per tick:
    state feedback is the only correction left: ``E[w] - E[u_eso] = k01 (r - E[y]) / b0`` in a steady
    state of the linear ESO). Any other cut (the gate held or lowered the stimulation: a ramp-down, an
    e-stop, a ceiling the controller has not been told yet) is fed as applied, so that the observer does not
-   wind up against a clamp it does not know about (DESIGN.md section 3).
+   wind up against a clamp it does not know about (docs/safety.md).
 2. ESO update with the measured force (``fesdash.science.adrc.eso``; ``fal`` or linear, optionally
    model-assisted).
 3. The target: the TD's ``(v1, v2)`` following the reference (paper eq. 12), or the reference's own
